@@ -25,3 +25,24 @@ def ict_remesh3(ict):
     """The ICT face crop remeshed to 3 levels with the default base size (shared by all test files)."""
     from warpwave import remesh
     return remesh(ict["neutral"], ict["faces"], levels=3)
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Print (and optionally save) the worst float32 error per kernel stage and device (stage_errors.py)."""
+    import json
+    import os
+
+    from stage_errors import rows
+    table = rows()
+    if not table:
+        return
+    tr = terminalreporter
+    tr.section("Warp float32 vs float64 reference: worst error per stage and device")
+    tr.write_line(f"{'stage':<38} {'device':<8} {'max abs error':>13} {'bound there':>11} {'err/bound':>9} {'checks':>6}")
+    for stage, dev, err, bound, ratio, n in table:
+        tr.write_line(f"{stage:<38} {dev:<8} {err:>13.3e} {bound:>11.3e} {ratio:>9.3f} {n:>6d}")
+    path = os.environ.get("WARPWAVE_STAGE_ERRORS")
+    if path:
+        with open(path, "w") as fh:
+            json.dump([dict(zip(("stage", "device", "max_abs_error", "bound", "ratio", "checks"), r))
+                       for r in table], fh, indent=1)

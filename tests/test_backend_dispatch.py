@@ -7,6 +7,8 @@ import warp as wp
 
 from warpwave import Hierarchy, WaveletTransform, subdivide
 
+from stage_errors import check
+
 _CUDA = wp.get_cuda_device_count()
 DEVICES = ["cpu"] + [f"cuda:{i}" for i in range(_CUDA)] + (
     [] if _CUDA else [pytest.param("cuda", marks=pytest.mark.skip(reason="no CUDA device"))])
@@ -37,10 +39,11 @@ def test_wavelet_transform_warp_equals_scipy(lumpy, device, lifting):
         c_ref, d_ref = ref.analyze(x)
         c, d = fast.analyze(x)
         assert c.dtype == np.float32 and c.shape == c_ref.shape
-        np.testing.assert_allclose(c, c_ref, rtol=0, atol=TOL)
+        check(c, c_ref, TOL, f"WaveletTransform.analyze {lifting}", device)
         for a, b in zip(d, d_ref):
-            np.testing.assert_allclose(a, b, rtol=0, atol=TOL)
-        np.testing.assert_allclose(fast.synthesize(c_ref, d_ref), x, rtol=0, atol=TOL)
+            assert a.shape == b.shape
+            check(a, b, TOL, f"WaveletTransform.analyze {lifting}", device)
+        check(fast.synthesize(c_ref, d_ref), x, TOL, f"WaveletTransform.synthesize {lifting}", device)
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -48,8 +51,9 @@ def test_subdivide_warp_equals_scipy(lumpy, device):
     h, base, _ = lumpy
     batch = np.stack([base, 2 * base + 1, base[:, ::-1]])
     for level in (1, 3):
-        np.testing.assert_allclose(subdivide(h, batch, level, backend="warp", device=device),
-                                   subdivide(h, batch, level), rtol=0, atol=TOL)
+        got, ref = subdivide(h, batch, level, backend="warp", device=device), subdivide(h, batch, level)
+        assert got.shape == ref.shape
+        check(got, ref, TOL, "subdivide (public API)", device)
 
 
 def test_scipy_backend_refuses_a_device(lumpy):

@@ -13,6 +13,8 @@ are asserted to ``1e-5 * max|displacement|`` (~80 eps of headroom). Where absolu
 prediction gathering T0 + E) the error also has a part of a few ulps of the neutral's magnitude:
 ``4 * eps32 * (max|S0| + max|T0|)`` with eps32 = 2**-23 (measured: about 1 eps32 of it).
 """
+import re
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -21,6 +23,8 @@ import warp as wp
 from warpwave import Hierarchy
 from warpwave.kernels import lifting as K
 from warpwave.warp_backend import (WarpRetargetPipeline, WarpSubdivision, WarpWavelets, resolve_device)
+
+import stage_errors
 
 EPS32 = float(np.finfo(np.float32).eps)
 REL = 1e-5
@@ -31,8 +35,12 @@ DEVICES = ["cpu"] + [pytest.param(f"cuda:{i}") for i in range(_CUDA)] + (
     [] if _CUDA else [pytest.param("cuda", marks=pytest.mark.skip(reason="no CUDA device"))])
 
 
+_CURRENT = {"device": "cpu"}        # the device of the running test, for the error table
+
+
 @pytest.fixture(params=DEVICES)
 def device(request):
+    _CURRENT["device"] = request.param
     return request.param
 
 
@@ -164,8 +172,9 @@ def tol(disp, *neutrals):
 
 
 def assert_close(got, ref, bound, what):
-    err = float(np.abs(np.asarray(got, dtype=np.float64) - ref).max())
-    assert err <= bound, f"{what}: max abs error {err:.3g} > {bound:.3g}"
+    """Assert and record (stage_errors.py) the worst error of one stage; " level j" is folded into the
+    stage so the table has one row per kernel and device."""
+    stage_errors.check(got, ref, bound, re.sub(r" level \d+$", "", what), _CURRENT["device"])
 
 
 # -------------------------------------------------------------------------------------------------
@@ -372,6 +381,23 @@ def test_retargeter_warp_backend_equals_scipy(device, details):
     out = warp_rt.retarget(frames)
     assert_close(out, ref, tol(frames - src, src, tgt), f"Retargeter {details}")
     assert np.array_equal(warp_rt.preview(frames[3]), out[3])
+
+
+@pytest.mark.parametrize("details", ["global", "local"])
+def test_retargeter_warp_backend_on_the_real_face(ict, ict_remesh3, device, details):
+    """The whole Retargeter on the remeshed ICT face (3 levels, 8,966 vertices, principal frames), six
+    expressions onto the 2.5x identity000 face: warp (float32) against scipy (float64), batch and preview."""
+    from warpwave import Retargeter
+    rm, v = ict_remesh3, ict["neutral"]
+    target = rm.sample(v + 2.5 * (ict["identity000"] - v))[0]
+    frames = rm.sample(np.stack([ict[e] for e in ("smile", "frown", "blink", "jawOpen", "browInnerUp_L", "neutral")]))
+    ref_rt = Retargeter(rm.hierarchy, rm.vertices, target, details=details)
+    ref = ref_rt.retarget(frames)
+    warp_rt = Retargeter(rm.hierarchy, rm.vertices, target, details=details, backend="warp", device=device)
+    out = warp_rt.retarget(frames)
+    assert out.shape == ref.shape and out.dtype == np.float32
+    assert_close(out, ref, tol(frames - rm.vertices, rm.vertices, target), f"Retargeter real face {details}")
+    assert np.array_equal(warp_rt.preview(frames[2]), out[2])
 
 
 # -------------------------------------------------------------------------------------------------
