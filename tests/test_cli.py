@@ -418,6 +418,23 @@ def test_retarget_warp_backend_on_cpu_matches_scipy(tmp_path, capsys):
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-5)
 
 
+def test_retarget_to_a_frame_pattern_in_a_new_folder(tmp_path, capsys):
+    """--out seq/f_####.ply creates the missing folder seq (one level, like the library's writer);
+    a pattern two missing folders deep is refused before any work, naming the path."""
+    h, s0, t0, frames = _semi_regular_files(tmp_path, 3)
+    common = ["retarget", "--source-neutral", tmp_path / "s.obj", "--source-anim", tmp_path / "a.npy",
+              "--target-neutral", tmp_path / "t.obj", "--quiet"]
+    rc, _, err = run(capsys, *common, "--out", tmp_path / "seq" / "f_####.ply")
+    assert rc == 0, err
+    assert sorted(p.name for p in (tmp_path / "seq").iterdir()) == ["f_0000.ply", "f_0001.ply", "f_0002.ply"]
+    assert run(capsys, *common, "--out", tmp_path / "ref.npy")[0] == 0
+    np.testing.assert_array_equal(read_animation(tmp_path / "seq"), np.load(tmp_path / "ref.npy"))  # float64 PLY
+    deep = tmp_path / "no" / "such" / "f_####.ply"
+    rc, _, err = run(capsys, *common, "--out", deep)
+    assert rc == 2 and "does not exist" in assert_one_error_line(err, deep)
+    assert not (tmp_path / "no").exists()
+
+
 def test_retarget_scipy_backend_refuses_cuda(tmp_path, capsys):
     rc, _, err = run(capsys, "retarget", "--source-neutral", "s.obj", "--source-anim", "a.npy", "--target-neutral",
                      "t.obj", "--out", tmp_path / "o.npy", "--backend", "scipy", "--device", "cuda")

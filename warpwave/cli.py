@@ -252,11 +252,16 @@ def _backend(args) -> tuple[str, str | None]:
 
 
 def _check_output(path, force: bool) -> None:
-    if os.path.isdir(path) and not os.path.splitext(path)[1]:
+    """Fail before the slow stages when ``path`` cannot be written. A frame pattern (``seq/f_####.ply``)
+    may name a missing folder: the sequence writer creates it (one level, like ``mkdir``)."""
+    parent = os.path.dirname(os.path.abspath(path))
+    if "#" in os.path.basename(path):
+        if not os.path.isdir(parent):          # existing frames of the pattern: the writer decides
+            parent = os.path.dirname(parent)
+    elif os.path.isdir(path) and not os.path.splitext(path)[1]:
         pass  # a sequence folder: the writer decides
     elif os.path.lexists(path) and not force:
         raise FileExistsError(f"{path}: already exists; pass --force to replace it")
-    parent = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(parent):
         raise CliError(path, f"cannot write: folder {parent} does not exist")
 
