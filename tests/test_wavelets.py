@@ -170,6 +170,30 @@ def test_round_trip_random(planar, lifting):
     assert _rel(W.synthesize(c1, d1), X[2]) < 1e-12
 
 
+@pytest.mark.parametrize("lifting", ["lounsbery", "lazy"])
+def test_column_layout_core_equals_the_frame_api(planar, lifting):
+    """analyze_columns / synthesize_columns (the retargeter's layout: frame f in columns 3f..3f+2, rows in
+    vertex order) give the same numbers as analyze / synthesize, in place or into a copy."""
+    rng = np.random.default_rng(1)
+    W = WaveletTransform(planar, lifting=lifting)
+    X = rng.standard_normal((3, planar.num_vertices(), 3))
+    Y = np.ascontiguousarray(X.transpose(1, 0, 2).reshape(X.shape[1], -1))
+    keep = Y.copy()
+    C = W.analyze_columns(Y)
+    assert np.array_equal(Y, keep)                                     # no out: input untouched
+    coarse, details = W.analyze(X)
+    flat = np.concatenate([coarse] + details, axis=1)                 # (3, V, 3) in vertex order
+    assert np.array_equal(C.reshape(-1, 3, 3).transpose(1, 0, 2), flat)
+    back = W.synthesize_columns(C)
+    assert np.array_equal(back.reshape(-1, 3, 3).transpose(1, 0, 2), W.synthesize(coarse, details))
+    assert _rel(back, Y) < 1e-12
+    inplace = Y.copy()
+    assert W.analyze_columns(inplace, out=inplace) is inplace and np.array_equal(inplace, C)
+    assert W.synthesize_columns(inplace, out=inplace) is inplace and np.array_equal(inplace, back)
+    with pytest.raises(ValueError, match="SciPy path"):
+        WaveletTransform(planar, lifting=lifting, backend="warp", device="cpu").analyze_columns(Y)
+
+
 def test_round_trip_real_face(face):
     h, X = face
     W = WaveletTransform(h)

@@ -328,13 +328,16 @@ class Retargeter:
         return op, offset
 
     def _retarget_chunk(self, x: np.ndarray) -> np.ndarray:
+        """(k, Vn, 3) float64 frames -> (k, Vn, 3) float64. The lifting runs in the transform's column
+        layout (Vn, 3k): one transpose in, one out, and the maps act on its (Vn, k, 3) view."""
         plan = self.plan
-        coarse, details = self.transform.analyze(x - plan.source_neutral)
-        coeffs = np.concatenate([coarse] + list(details), axis=1)        # (k, Vn, 3) in vertex order
+        k_frames, vn = x.shape[0], x.shape[1]
+        cols = np.empty((vn, k_frames, 3))
+        np.subtract(x.transpose(1, 0, 2), plan.source_neutral[:, None, :], out=cols)
+        flat = cols.reshape(vn, -1)                                    # a view: all steps in place
+        self.transform.analyze_columns(flat, out=flat)
         k = plan.identity_from
-        coeffs[:, :k] = np.einsum("vab,fvb->fva", plan.coefficient_maps[:k], coeffs[:, :k])
-        h = self.hierarchy
-        v0 = h.num_vertices(0)
-        coarse = coeffs[:, :v0]
-        details = [coeffs[:, h.num_vertices(j):h.num_vertices(j + 1)] for j in range(h.levels)]
-        return plan.target_neutral + self.transform.synthesize(coarse, details)
+        cols[:k] = np.einsum("vab,vfb->vfa", plan.coefficient_maps[:k], cols[:k])
+        self.transform.synthesize_columns(flat, out=flat)
+        cols += plan.target_neutral[:, None, :]
+        return np.ascontiguousarray(cols.transpose(1, 0, 2))

@@ -423,17 +423,31 @@ class WaveletTransform:
         h = self.hierarchy
         X = validate_vertices(X, h.num_vertices(self.levels), name="X")
         batch = X.ndim == 3
-        Y = _to_columns(X)
-        details = [None] * self.levels
+        C = self.analyze_columns(_to_columns(X))
+        bounds = [h.num_vertices(j) for j in range(self.levels + 1)]
+        return (_from_columns(C[:bounds[0]], batch),
+                [_from_columns(C[bounds[j]:bounds[j + 1]], batch) for j in range(self.levels)])
+
+    def analyze_columns(self, Y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`analyze` in column layout, without checks: Y (V_n, 3F) float64, frame f in columns
+        3f..3f+2 -> coefficients (V_n, 3F) in vertex order (rows :V_0 coarse, rows V_j:V_{j+1} the
+        details of level j). ``out`` (may be Y itself, for in place) receives the result; otherwise Y
+        is not modified. This is the layout of the sparse products: callers that chain transforms (the
+        retargeter) switch layouts once per batch instead of once per call."""
+        if self.backend == "warp":
+            raise ValueError("analyze_columns is the SciPy path; use analyze() with backend='warp'")
+        h = self.hierarchy
+        if out is None:
+            out = np.array(Y, dtype=np.float64, order="C")
+        elif out is not Y:
+            out[...] = Y
+        C = out
         for j in range(self.levels - 1, -1, -1):
             Vj, Vj1 = h.num_vertices(j), h.num_vertices(j + 1)
-            old = Y[:Vj]
-            d = Y[Vj:Vj1] - self.prediction(j) @ old
+            C[Vj:Vj1] -= self.prediction(j) @ C[:Vj]
             if self.lifting != "lazy":
-                old = old + self.update(j) @ d
-            details[j] = _from_columns(d, batch)
-            Y = old
-        return _from_columns(Y, batch), details
+                C[:Vj] += self.update(j) @ C[Vj:Vj1]
+        return C
 
     def synthesize(self, coarse, details):
         """Inverse of :meth:`analyze`: (coarse (V_0, 3) / (F, V_0, 3), details as returned) -> X
@@ -446,16 +460,34 @@ class WaveletTransform:
             got = len(details) if isinstance(details, (list, tuple)) else type(details).__name__
             raise ValueError(f"details must be a list of {self.levels} arrays (one per level), got {got}")
         batch = coarse.ndim == 3
-        Y = _to_columns(coarse)
+        parts = [_to_columns(coarse)]
         for j in range(self.levels):
             d = validate_vertices(details[j], h.num_new(j), name=f"details[{j}]")
             if (d.ndim == 3) != batch or (batch and d.shape[0] != coarse.shape[0]):
                 raise ValueError(f"details[{j}] has shape {d.shape} but coarse has shape {coarse.shape}: "
                                  f"all arrays must be single (V, 3) or batched with the same F")
-            d = _to_columns(d)
-            old = Y if self.lifting == "lazy" else Y - self.update(j) @ d
-            Y = np.vstack([old, self.prediction(j) @ old + d])
+            parts.append(_to_columns(d))
+        Y = np.concatenate(parts, axis=0)
+        self.synthesize_columns(Y, out=Y)
         return _from_columns(Y, batch)
+
+    def synthesize_columns(self, C: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`synthesize` in column layout, without checks: coefficients (V_n, 3F) float64 in
+        vertex order (as :meth:`analyze_columns` returns them) -> positions (V_n, 3F). ``out`` (may be
+        C itself, for in place) receives the result; otherwise C is not modified."""
+        if self.backend == "warp":
+            raise ValueError("synthesize_columns is the SciPy path; use synthesize() with backend='warp'")
+        h = self.hierarchy
+        if out is None:
+            out = np.array(C, dtype=np.float64, order="C")
+        elif out is not C:
+            out[...] = C
+        for j in range(self.levels):
+            Vj, Vj1 = h.num_vertices(j), h.num_vertices(j + 1)
+            if self.lifting != "lazy":
+                out[:Vj] -= self.update(j) @ out[Vj:Vj1]
+            out[Vj:Vj1] += self.prediction(j) @ out[:Vj]
+        return out
 
 
     def _warp_runner(self):
