@@ -185,6 +185,11 @@ def test_bad_shapes_name_expected_shape(patch):
     bad[3, 17, 1] = np.nan
     with pytest.raises(ValueError, match="frame 3, vertex 17"):
         r.retarget(bad)
+    # frames are converted and checked a chunk at a time; the index still counts from the batch start
+    with pytest.raises(ValueError, match="frame 3, vertex 17"):
+        Retargeter(h, source, source, chunk_frames=2).retarget(bad.astype(np.float32))
+    with pytest.raises(ValueError, match=r"holds a non-finite value \(nan\) at vertex 17$"):
+        r.retarget(bad[3])
 
 
 def test_chunking_does_not_change_the_result(patch):

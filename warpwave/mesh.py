@@ -60,12 +60,9 @@ def validate_faces(faces, num_vertices: int | None = None, name: str = "faces") 
     return np.ascontiguousarray(arr, dtype=np.int32)
 
 
-def validate_vertices(vertices, num_vertices: int, name: str = "vertices", batch: bool = True) -> np.ndarray:
-    """Check positions of shape (V, 3) or, if ``batch``, (F, V, 3); return them as float64.
-
-    Raises ValueError with the expected and actual shape, and naming the first frame and vertex that
-    holds a NaN or infinity.
-    """
+def check_vertex_shape(vertices, num_vertices: int, name: str = "vertices", batch: bool = True) -> np.ndarray:
+    """``vertices`` as an array (no copy, dtype kept) after checking it is real with shape (V, 3) or,
+    if ``batch``, (F, V, 3); ValueError with the expected and actual shape otherwise."""
     arr = np.asarray(vertices)
     if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
         raise ValueError(f"{name} must be a real array, got dtype {arr.dtype}")
@@ -74,11 +71,21 @@ def validate_vertices(vertices, num_vertices: int, name: str = "vertices", batch
     if not (ok_single or ok_batch):
         want = f"({num_vertices}, 3)" + (f" or (F, {num_vertices}, 3)" if batch else "")
         raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
-    arr = arr.astype(np.float64, copy=False)
+    return arr
+
+
+def validate_vertices(vertices, num_vertices: int, name: str = "vertices", batch: bool = True,
+                      first_frame: int = 0) -> np.ndarray:
+    """Check positions of shape (V, 3) or, if ``batch``, (F, V, 3); return them as float64.
+
+    Raises ValueError with the expected and actual shape, and naming the first frame and vertex that
+    holds a NaN or infinity (frames counted from ``first_frame``, for a chunk of a longer batch).
+    """
+    arr = check_vertex_shape(vertices, num_vertices, name, batch).astype(np.float64, copy=False)
     bad = ~np.isfinite(arr)
     if bad.any():
         idx = np.argwhere(bad)[0]
-        where = f"frame {idx[0]}, vertex {idx[1]}" if arr.ndim == 3 else f"vertex {idx[0]}"
+        where = f"frame {first_frame + idx[0]}, vertex {idx[1]}" if arr.ndim == 3 else f"vertex {idx[0]}"
         raise ValueError(f"{name} holds a non-finite value ({arr[tuple(idx)]}) at {where}")
     return arr
 

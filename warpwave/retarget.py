@@ -40,7 +40,7 @@ import numpy as np
 
 from .frames import REASON_FORCED, LocalFrames, paired_frames
 from .hierarchy import Hierarchy
-from .mesh import validate_vertices
+from .mesh import check_vertex_shape, validate_vertices
 from .wavelets import WaveletTransform
 
 __all__ = ["Retargeter", "RetargetPlan", "base_area"]
@@ -278,13 +278,15 @@ class Retargeter:
         if self._warp is not None:
             return self._warp.retarget(_check_host_frames(source_frames))
         vn = self.hierarchy.num_vertices()
-        x = validate_vertices(source_frames, vn, "source_frames")
-        single = x.ndim == 2
-        x = x[None] if single else x
-        out = np.empty_like(x)
+        x = check_vertex_shape(source_frames, vn, "source_frames")
+        if x.ndim == 2:
+            return self._retarget_chunk(validate_vertices(x, vn, "source_frames")[None])[0]
+        out = np.empty(x.shape, dtype=np.float64)
+        # Converted and checked a chunk at a time: a float32 batch never exists as a whole float64 copy.
         for a in range(0, x.shape[0], self.chunk_frames):
-            out[a:a + self.chunk_frames] = self._retarget_chunk(x[a:a + self.chunk_frames])
-        return out[0] if single else out
+            chunk = validate_vertices(x[a:a + self.chunk_frames], vn, "source_frames", first_frame=a)
+            self._retarget_chunk(chunk, out=out[a:a + self.chunk_frames])
+        return out
 
     def retarget_chunks(self, chunks: Iterable) -> Iterator:
         """Retarget a stream of (k, Vn, 3) chunks (e.g. from :func:`warpwave.io.open_animation`),
@@ -327,9 +329,10 @@ class Retargeter:
         offset = self.plan.target_neutral.reshape(-1) - op @ self.plan.source_neutral.reshape(-1)
         return op, offset
 
-    def _retarget_chunk(self, x: np.ndarray) -> np.ndarray:
-        """(k, Vn, 3) float64 frames -> (k, Vn, 3) float64. The lifting runs in the transform's column
-        layout (Vn, 3k): one transpose in, one out, and the maps act on its (Vn, k, 3) view."""
+    def _retarget_chunk(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """(k, Vn, 3) float64 frames -> (k, Vn, 3) float64 (into ``out`` if given). The lifting runs in
+        the transform's column layout (Vn, 3k): one transpose in, one out, and the maps act on its
+        (Vn, k, 3) view."""
         plan = self.plan
         k_frames, vn = x.shape[0], x.shape[1]
         cols = np.empty((vn, k_frames, 3))
@@ -340,4 +343,7 @@ class Retargeter:
         cols[:k] = np.einsum("vab,vfb->vfa", plan.coefficient_maps[:k], cols[:k])
         self.transform.synthesize_columns(flat, out=flat)
         cols += plan.target_neutral[:, None, :]
-        return np.ascontiguousarray(cols.transpose(1, 0, 2))
+        if out is None:
+            return np.ascontiguousarray(cols.transpose(1, 0, 2))
+        out[...] = cols.transpose(1, 0, 2)
+        return out
