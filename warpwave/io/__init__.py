@@ -1,4 +1,5 @@
-"""File input and output: meshes (OBJ, PLY) and animations (PC2, MDD, npy/npz, OBJ/PLY sequences, USD).
+"""File input and output: meshes (OBJ, PLY) and animations (PC2, MDD, npy/npz, OBJ/PLY sequences, USD,
+glTF binary .glb morph targets).
 
 Public API::
 

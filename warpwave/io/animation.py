@@ -10,6 +10,9 @@ format        files                                   reading                   
 ``npy``       ``.npy`` array (F, V, 3) float16/32/64   memory-mapped                not stored
 ``npz``       ``.npz`` array ``key`` (default frames)  chunked from the zip member  optional
 ``usd``       ``.usd`` ``.usda`` ``.usdc`` (usd-core)  sample by sample             time codes/s
+``glb``       ``.glb`` binary glTF 2.0: one morph      target by target             from times
+              target per frame (float32, <= 2000
+              frames; needs ``faces``)
 ``sequence``  folder, glob or ``####`` pattern of       file by file                 not stored
               ``.obj`` / ``.ply`` files; one ``.obj``/
               ``.ply`` file is a one-frame animation
@@ -19,7 +22,8 @@ Every reader checks its header against the file size before allocating or mappin
 checks each chunk for NaN/inf as it is read; every failure is an :class:`AnimationFileError` naming
 the file. Every writer writes to a temporary file beside the target and renames it on success
 (:mod:`.atomic`); an existing target is an :class:`OutputExistsError` unless ``overwrite=True``.
-glTF morph targets are not supported.
+glTF is written and read as binary ``.glb`` only (text ``.gltf`` is refused); see :mod:`.gltf` for
+its layout, its precision (displacements from frame 0) and its 2000-frame limit.
 """
 from __future__ import annotations
 
@@ -31,6 +35,7 @@ import numpy as np
 from .atomic import AtomicFile
 from .base import AnimationReader, check_frames, to_float32
 from .errors import AnimationFileError
+from .gltf import GltfReader, GltfWriter
 from .mdd import MddReader, MddWriter
 from .npy import NpyReader, NpyWriter, NpzReader, NpzWriter
 from .pc2 import Pc2Reader, Pc2Writer
@@ -40,11 +45,13 @@ from .usd import UsdReader, UsdWriter
 __all__ = ["open_animation", "read_animation", "write_animation", "AnimationWriter", "detect_format",
            "ANIMATION_FORMATS"]
 
-ANIMATION_FORMATS = ("pc2", "mdd", "npy", "npz", "usd", "obj", "ply")
+ANIMATION_FORMATS = ("pc2", "mdd", "npy", "npz", "usd", "glb", "obj", "ply")
 _EXT = {".pc2": "pc2", ".mdd": "mdd", ".npy": "npy", ".npz": "npz", ".usd": "usd", ".usda": "usd",
-        ".usdc": "usd", ".obj": "obj", ".ply": "ply"}
+        ".usdc": "usd", ".glb": "glb", ".obj": "obj", ".ply": "ply"}
 _ALIASES = {"usda": "usd", "usdc": "usd"}
-_FLOAT32_FORMATS = ("pc2", "mdd", "usd")  # formats that store float32 only
+_FLOAT32_FORMATS = ("pc2", "mdd", "usd", "glb")  # formats that store float32 only
+_GLTF_TEXT = ("text glTF (.gltf) is not supported: only binary glTF (.glb, one file with the buffer inside) "
+              "is written and read; use a .glb name")
 
 
 def detect_format(path, format: str | None = None) -> str:
@@ -56,16 +63,20 @@ def detect_format(path, format: str | None = None) -> str:
     p = os.fspath(path)
     if format is not None:
         f = _ALIASES.get(str(format).lower().lstrip("."), str(format).lower().lstrip("."))
+        if f == "gltf":
+            raise AnimationFileError(p, _GLTF_TEXT)
         if f not in ANIMATION_FORMATS:
             raise AnimationFileError(p, f"unknown animation format {format!r}; known: {', '.join(ANIMATION_FORMATS)}")
         return f
     ext = os.path.splitext(p)[1].lower()
     if ext in _EXT:
         return _EXT[ext]
+    if ext == ".gltf":
+        raise AnimationFileError(p, _GLTF_TEXT)
     if os.path.isdir(p) or is_glob(p) or is_pattern(p):
         return "obj"  # a folder: SequenceReader finds out whether it holds .obj or .ply files
     raise AnimationFileError(p, f"unknown animation format {ext or '(no extension)'!r}; use .pc2, .mdd, .npy, "
-                                ".npz, .usd/.usda/.usdc, or a folder / pattern of .obj or .ply files")
+                                ".npz, .usd/.usda/.usdc, .glb, or a folder / pattern of .obj or .ply files")
 
 
 def open_animation(path, *, format: str | None = None, key: str | None = None,
@@ -88,6 +99,8 @@ def open_animation(path, *, format: str | None = None, key: str | None = None,
         return NpzReader(path, key)
     if fmt == "usd":
         return UsdReader(path, prim_path)
+    if fmt == "glb":
+        return GltfReader(path)
     return SequenceReader(path)
 
 
@@ -95,7 +108,7 @@ def read_animation(path, *, format: str | None = None, dtype=None, start: int = 
                    key: str | None = None, prim_path: str | None = None) -> np.ndarray:
     """Read frames ``start:stop`` (default all) into memory: (F, V, 3) array.
 
-    dtype: None keeps the file's precision (float32 for PC2/MDD/USD/float PLY, float64 for OBJ text,
+    dtype: None keeps the file's precision (float32 for PC2/MDD/USD/glb/float PLY, float64 for OBJ text,
     the stored dtype for npy/npz); or a float dtype to cast to. For files larger than memory use
     :func:`open_animation` and read chunks.
     """
@@ -130,18 +143,20 @@ class AnimationWriter:
                 w.write(chunk)
 
     Frames go to a hidden temporary file in the target's folder (PC2/npy: appended in place, header
-    frame count fixed up at close; MDD/npz: a side file assembled at close; USD: samples kept in
+    frame count fixed up at close; MDD/npz/glb: a side file assembled at close; USD: samples kept in
     memory and exported at close; OBJ/PLY sequences: a temporary folder) which is renamed onto the
     target by :meth:`close`. If the ``with`` block raises, if :meth:`abort` is called, or if the
     writer is garbage collected unclosed, the temporary data is removed and the target is untouched.
 
     Parameters: ``format`` overrides the extension (see :func:`detect_format`); ``overwrite``: replace
     an existing target (else OutputExistsError, raised here, before anything is written);
-    ``frame_rate``: fps, stored by MDD (times, default 30), npz and USD, ignored by PC2/npy/sequences;
-    ``faces`` (F, 3): topology for OBJ/PLY sequences and USD, ignored elsewhere; ``dtype``: float32 or
+    ``frame_rate``: fps, stored by MDD (times, default 30), npz, USD and glb (times, default 24), ignored
+    by PC2/npy/sequences; ``faces`` (F, 3): topology for OBJ/PLY sequences and USD, required by glb
+    (AnimationFileError without), ignored elsewhere; ``dtype``: float32 or
     float64 for npy/npz (default: the first chunk's). Format options: PC2 ``start_frame``,
     ``sample_rate``; npz ``key``, ``compress``; USD ``prim_path``, ``start_time``; sequences
-    ``start_number`` (first frame number in the file names). PC2, MDD and USD store float32.
+    ``start_number`` (first frame number in the file names). PC2, MDD, USD and glb store float32;
+    glb holds at most 2000 frames (refused at the chunk that passes it).
     """
 
     def __init__(self, path, num_vertices: int, *, format: str | None = None, overwrite: bool = False,
@@ -164,10 +179,10 @@ class AnimationWriter:
             kwargs = dict(options, frame_rate=frame_rate)
             if self.format in ("npy", "npz"):
                 kwargs["dtype"] = dtype
-            if self.format in ("usd", "obj", "ply"):
+            if self.format in ("usd", "glb", "obj", "ply"):
                 kwargs["faces"] = faces
             cls = {"pc2": Pc2Writer, "mdd": MddWriter, "npy": NpyWriter, "npz": NpzWriter, "usd": UsdWriter,
-                   "obj": MeshFrameWriter, "ply": MeshFrameWriter}[self.format]
+                   "glb": GltfWriter, "obj": MeshFrameWriter, "ply": MeshFrameWriter}[self.format]
             self._check_options(cls, options)
             self._atomic = AtomicFile(self.path, overwrite)
             try:
