@@ -435,6 +435,28 @@ def test_retarget_to_a_frame_pattern_in_a_new_folder(tmp_path, capsys):
     assert not (tmp_path / "no").exists()
 
 
+def test_retarget_to_glb(tmp_path, capsys, monkeypatch):
+    """.glb output reads back as the retargeted frames (float32 displacements from frame 0); a source
+    longer than the format's frame limit is refused before the slow stages, leaving no file."""
+    import warpwave.io.gltf as gltf
+    h, s0, t0, frames = _semi_regular_files(tmp_path, 4)
+    common = ["retarget", "--source-neutral", tmp_path / "s.obj", "--source-anim", tmp_path / "a.npy",
+              "--target-neutral", tmp_path / "t.obj", "--quiet"]
+    assert run(capsys, *common, "--out", tmp_path / "ref.npy")[0] == 0
+    rc, _, err = run(capsys, *common, "--out", tmp_path / "o.glb")
+    assert rc == 0, err
+    got, ref = read_animation(tmp_path / "o.glb"), np.load(tmp_path / "ref.npy").astype(np.float32)
+    assert got.shape == ref.shape and np.array_equal(got[0], ref[0])
+    # frames 1.. are frame 0 + a float32 delta: within one ulp of the larger magnitude
+    np.testing.assert_array_less(np.abs(got - ref), np.spacing(np.maximum(np.abs(ref), np.abs(ref[:1]))) * 1.01)
+    monkeypatch.setattr(gltf, "MAX_FRAMES", 3)
+    import warpwave.cli as cli_module
+    monkeypatch.setattr(cli_module, "_build_pipeline", lambda *a, **k: pytest.fail("precomputed before refusing"))
+    rc, _, err = run(capsys, *common, "--out", tmp_path / "long.glb")
+    assert rc == 2 and "at most 3 frames" in assert_one_error_line(err, tmp_path / "long.glb")
+    assert not (tmp_path / "long.glb").exists()
+
+
 def test_retarget_scipy_backend_refuses_cuda(tmp_path, capsys):
     rc, _, err = run(capsys, "retarget", "--source-neutral", "s.obj", "--source-anim", "a.npy", "--target-neutral",
                      "t.obj", "--out", tmp_path / "o.npy", "--backend", "scipy", "--device", "cuda")

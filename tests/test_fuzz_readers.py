@@ -105,6 +105,8 @@ def valid(tmp_path_factory):
     out["ply_ascii"] = (".ply", _ply_text(fr[0], FACES), "mesh")
     out["ply_le"] = (".ply", _ply_text(fr[0], FACES, "binary_little_endian"), "mesh")
     out["ply_be"] = (".ply", _ply_text(fr[0], FACES, "binary_big_endian"), "mesh")
+    write_animation(d / "anim.glb", fr, faces=FACES, frame_rate=30.0)
+    out["glb"] = (".glb", (d / "anim.glb").read_bytes(), "anim")
     if HAVE_USD:
         for ext in (".usda", ".usdc"):
             p = d / ("anim" + ext)
@@ -164,7 +166,7 @@ def _write(d, name: str, ext: str, data: bytes):
 
 
 BINARY_WITH_HEADER = ("pc2", "mdd", "npy32", "npy64", "npz", "npz_deflate", "ply_le", "ply_be", "ply_double_le",
-                      "ply_ascii")
+                      "ply_ascii", "glb")
 
 
 @pytest.mark.parametrize("name", BINARY_WITH_HEADER + ("obj",))
@@ -596,7 +598,7 @@ def _mutation_test(name):
     return run
 
 
-for _name in ("pc2", "mdd", "npy32", "npy64", "npz", "npz_deflate", "obj", "ply_ascii", "ply_le", "ply_be"):
+for _name in ("pc2", "mdd", "npy32", "npy64", "npz", "npz_deflate", "obj", "ply_ascii", "ply_le", "ply_be", "glb"):
     globals()[f"test_random_mutations_{_name}"] = _mutation_test(_name)
 
 

@@ -152,7 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
             "writes them), used as they are, or arbitrary triangle meshes; then S, A and T must share one\n"
             "topology (same vertex count and faces), S is remeshed to a semi-regular mesh and the result is\n"
             "mapped back to the original vertices. Formats follow the file extension: OBJ, PLY, PC2, MDD,\n"
-            ".npy/.npz (F, V, 3), a folder or pattern of OBJ/PLY files, USD when usd-core is installed.\n\n"
+            ".npy/.npz (F, V, 3), a folder or pattern of OBJ/PLY files, glTF binary .glb (morph targets,\n"
+            "at most 2000 frames), USD when usd-core is installed.\n\n"
             "The animation streams through chunk by chunk, so memory stays bounded for any length. The\n"
             "output is written to a temporary file beside O and renamed when complete: an interrupted or\n"
             "killed run leaves no partial file under O (at most a hidden '.O.*.part' file after a hard\n"
@@ -161,7 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--source-anim", required=True, metavar="A", help="source animation (frames of S's vertices)")
     r.add_argument("--target-neutral", required=True, metavar="T", help="target face, neutral expression (mesh)")
     r.add_argument("--out", required=True, metavar="O",
-                   help="output animation; its extension chooses the format (e.g. .pc2, .mdd, .npy)")
+                   help="output animation; its extension chooses the format (e.g. .pc2, .mdd, .npy, .glb)")
     r.add_argument("--levels", type=_positive_int, default=3, metavar="L",
                    help="subdivision levels when remeshing (default 3; ignored for semi-regular input, "
                         "whose levels are read from its connectivity)")
@@ -438,8 +439,13 @@ def _retarget(args) -> int:
     t0 = time.perf_counter()
     with _open_source_animation(args.source_anim, len(s_v), args.source_neutral) as reader:
         _check_output(args.out, args.force)  # inputs first, then the output, then the slow part
-        pipeline = _build_pipeline(args, s_v, s_f, t_v, backend, device, say)
         n = reader.num_frames
+        if os.path.splitext(args.out)[1].lower() == ".glb":
+            from .io.gltf import MAX_FRAMES
+            if n > MAX_FRAMES:
+                raise CliError(args.out, f"a .glb stores at most {MAX_FRAMES} frames (one morph target each) "
+                                         f"and the source has {n}; write .pc2, .mdd or .usd instead")
+        pipeline = _build_pipeline(args, s_v, s_f, t_v, backend, device, say)
         rate = getattr(reader, "frame_rate", None)
         bar = _bar(n, "retarget", not args.quiet)
         t1 = time.perf_counter()
