@@ -1,0 +1,81 @@
+"""Warp cpu batch vs the SciPy reference, timed back to back, for a ratio that survives a noisy host.
+
+    python -m bench.interleaved [--frames 1000] [--repeats 7] [--threads 2] [--out bench/out]
+
+``bench.run`` times each path in its own block of repeats, so on a shared machine whose speed drifts
+between blocks (measured here: the same kernels at 7,604 and 4,431 frames/s two hours apart) the ratio
+of two rows moves with the drift. This script alternates one SciPy call and one Warp call on the same
+frames (paper scale: 5,214 vertices, 3 levels), so both see the same machine, and reports the median
+of the per-pair ratios with its range. Prints a table and writes ``interleaved_cpu.json`` to ``--out``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--frames", type=int, default=1000)
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--threads", type=int, default=2, help="cpu_threads of the Warp pipeline")
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "out"))
+    a = ap.parse_args(argv)
+
+    from bench.suite import _cpu_name, _git_commit, _versions
+    from bench.workloads import remeshed_workload
+    from warpwave import Retargeter
+    from warpwave.warp_backend import WarpRetargetPipeline
+
+    w, _ = remeshed_workload("paper", 3, 90)
+    ref = Retargeter(w.hierarchy, w.source_neutral, w.target_neutral)
+    fast = WarpRetargetPipeline.from_plan(ref.plan, device="cpu", cpu_threads=a.threads)
+    X = w.frames(a.frames)
+    ref.retarget(X[:8])
+    fast.retarget(X[:8])                                           # warm-up: module load, buffers
+    pairs = []
+    for _ in range(a.repeats):
+        t = time.perf_counter()
+        ref.retarget(X)
+        t_ref = time.perf_counter() - t
+        t = time.perf_counter()
+        fast.retarget(X)
+        pairs.append((t_ref, time.perf_counter() - t))
+    ratios = [r / f for r, f in pairs]
+    res = {
+        "meta": {"command": f"python -m bench.interleaved --frames {a.frames} --repeats {a.repeats} "
+                            f"--threads {a.threads}",
+                 "date": time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime()), "cpu": _cpu_name(),
+                 "cpu_count": os.cpu_count(), "git_commit": _git_commit(), "versions": _versions(),
+                 "loadavg_start": list(os.getloadavg())},
+        "workload": {"name": "paper", "vertices": int(w.num_vertices), "frames": a.frames},
+        "scipy_frames_per_s": a.frames / statistics.median(r for r, _ in pairs),
+        "warp_cpu_frames_per_s": a.frames / statistics.median(f for _, f in pairs),
+        "warp_threads": a.threads,
+        "ratio_median": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios),
+        "pairs_s": pairs,
+    }
+    print(f"paper scale, {w.num_vertices} vertices, F = {a.frames}, {a.repeats} interleaved pairs")
+    print(f"{'path':<32} {'median frames/s':>16}")
+    print(f"{'scipy reference (f64)':<32} {res['scipy_frames_per_s']:>16,.0f}")
+    print(f"{f'warp cpu batch, {a.threads} threads':<32} {res['warp_cpu_frames_per_s']:>16,.0f}")
+    print(f"warp / scipy per pair: median {res['ratio_median']:.2f}x (min {res['ratio_min']:.2f}x, "
+          f"max {res['ratio_max']:.2f}x)")
+    os.makedirs(a.out, exist_ok=True)
+    path = os.path.join(a.out, "interleaved_cpu.json")
+    with open(path, "w") as fh:
+        json.dump(res, fh, indent=1)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
