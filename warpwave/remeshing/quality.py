@@ -26,7 +26,9 @@ class RemeshQuality:
     their centroid. min_angle_deg: smallest 3D angle of any fine face; faces_below_2deg: faces with an
     angle under 2 degrees. hausdorff_fine_to_orig / hausdorff_orig_to_fine: one-sided distances
     (fine vertices, face centroids and edge midpoints to the original surface; original vertices to
-    the fine surface). neutral_round_trip: max |to_original(sample(neutral)) - neutral|. fit_p99: 99th
+    the fine surface). neutral_round_trip: max |to_original(sample(neutral)) - neutral|, exactly 0
+    by construction (displacements are mapped, anchored at the neutral): a check of that anchoring, not
+    a measure of fit; fit_p99 is the measure of fit. fit_p99: 99th
     percentile of the plain position round trip |T S x - x| over original vertices, in median edges
     (what mapping positions instead of displacements would cost, DESIGN.md §9).
     median_edge: median original edge length (the unit of round-trip errors). seconds / cpu_seconds:
