@@ -434,20 +434,24 @@ class WaveletTransform:
         details of level j). ``out`` (may be Y itself, for in place) receives the result; otherwise Y
         is not modified. This is the layout of the sparse products: callers that chain transforms (the
         retargeter) switch layouts once per batch instead of once per call."""
-        if self.backend == "warp":
-            raise ValueError("analyze_columns is the SciPy path; use analyze() with backend='warp'")
+        C = self._column_output(Y, out, "analyze")
         h = self.hierarchy
-        if out is None:
-            out = np.array(Y, dtype=np.float64, order="C")
-        elif out is not Y:
-            out[...] = Y
-        C = out
         for j in range(self.levels - 1, -1, -1):
             Vj, Vj1 = h.num_vertices(j), h.num_vertices(j + 1)
             C[Vj:Vj1] -= self.prediction(j) @ C[:Vj]
             if self.lifting != "lazy":
                 C[:Vj] += self.update(j) @ C[Vj:Vj1]
         return C
+
+    def _column_output(self, src: np.ndarray, out: np.ndarray | None, what: str) -> np.ndarray:
+        """The array the column-layout transform works in: ``out`` holding ``src``, or a float64 copy."""
+        if self.backend == "warp":
+            raise ValueError(f"{what}_columns is the SciPy path; use {what}() with backend='warp'")
+        if out is None:
+            return np.array(src, dtype=np.float64, order="C")
+        if out is not src:
+            out[...] = src
+        return out
 
     def synthesize(self, coarse, details):
         """Inverse of :meth:`analyze`: (coarse (V_0, 3) / (F, V_0, 3), details as returned) -> X
@@ -475,13 +479,8 @@ class WaveletTransform:
         """:meth:`synthesize` in column layout, without checks: coefficients (V_n, 3F) float64 in
         vertex order (as :meth:`analyze_columns` returns them) -> positions (V_n, 3F). ``out`` (may be
         C itself, for in place) receives the result; otherwise C is not modified."""
-        if self.backend == "warp":
-            raise ValueError("synthesize_columns is the SciPy path; use synthesize() with backend='warp'")
+        out = self._column_output(C, out, "synthesize")
         h = self.hierarchy
-        if out is None:
-            out = np.array(C, dtype=np.float64, order="C")
-        elif out is not C:
-            out[...] = C
         for j in range(self.levels):
             Vj, Vj1 = h.num_vertices(j), h.num_vertices(j + 1)
             if self.lifting != "lazy":
