@@ -1,5 +1,4 @@
 """Shared fixtures: the bundled ICT face and one remesh of it per test session (remeshing takes seconds)."""
-import numpy as np
 import pytest
 
 from warpwave.data import ict_face

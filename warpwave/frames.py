@@ -503,18 +503,39 @@ def paired_frames(source_vertices, target_vertices, faces, reference, mode: str 
     ``vertex_ids``, ``weighting``, ``method``). Returns ``(source LocalFrames, target LocalFrames)``; both have the
     same ``fallback``; ``reason`` is each mesh's own (or ``REASON_FORCED`` where only the other needed it).
     """
+    opts = _paired_options(kwargs, "paired_frames")
+    return _paired(source_vertices, target_vertices, faces, reference, mode, umbilic_tol, opts)[:2]
+
+
+def paired_frames_and_edge_frames(source_vertices, target_vertices, faces, reference,
+                                  umbilic_tol: float = UMBILIC_TOL, **kwargs):
+    """:func:`paired_frames` in principal mode, plus the edge-mode frames ``(n, 3, 3)`` of both meshes
+    (what ``mode="edge"`` returns as ``.frames``: the same normals and reference tangents), from one
+    pass per mesh. Returns ``(source LocalFrames, target LocalFrames, source edge frames, target edge
+    frames)``. Keyword arguments as for :func:`paired_frames`."""
+    opts = _paired_options(kwargs, "paired_frames_and_edge_frames")
+    src, tgt, t_src, t_tgt = _paired(source_vertices, target_vertices, faces, reference, "principal",
+                                     umbilic_tol, opts)
+    return src, tgt, _assemble(src.frames[:, :, 0], t_src), _assemble(tgt.frames[:, :, 0], t_tgt)
+
+
+def _paired_options(kwargs: dict, who: str) -> dict:
     opts = dict(flat_tol=FLAT_TOL, axis_tol=AXIS_TOL, force_edge=None, vertex_ids=None, weighting="angle",
                 method="taubin")
     unknown = set(kwargs) - set(opts)
     if unknown:
-        raise TypeError(f"paired_frames got unexpected keyword arguments {sorted(unknown)}")
-    opts.update(kwargs)
+        raise TypeError(f"{who} got unexpected keyword arguments {sorted(unknown)}")
+    return {**opts, **kwargs}
+
+
+def _paired(source_vertices, target_vertices, faces, reference, mode, umbilic_tol, opts):
+    """Both meshes' consistent frames with the union fallback, and their reference tangents."""
     args = (mode, umbilic_tol, opts["flat_tol"], opts["axis_tol"], opts["force_edge"], opts["vertex_ids"],
             opts["weighting"], opts["method"])
     src, t_src = _consistent(source_vertices, faces, reference, *args)
     tgt, t_tgt = _consistent(target_vertices, faces, reference, *args)
     union = src.fallback | tgt.fallback
-    return _force(src, t_src, union), _force(tgt, t_tgt, union)
+    return _force(src, t_src, union), _force(tgt, t_tgt, union), t_src, t_tgt
 
 
 def _force(lf, t, edge):

@@ -90,6 +90,14 @@ def validate_vertices(vertices, num_vertices: int, name: str = "vertices", batch
     return arr
 
 
+def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) float64 area of each triangle: half the norm of the edge cross product.
+
+    vertices (V, 3) float, faces (F, 3) int (not checked here)."""
+    t = np.asarray(vertices, dtype=np.float64)[faces]
+    return 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+
+
 @dataclass(frozen=True)
 class MeshTopology:
     """Edges, adjacency, boundary and cyclic one-rings of a manifold, consistently oriented mesh.

@@ -35,7 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .hierarchy import Hierarchy
-from .mesh import validate_vertices
+from .mesh import face_areas, validate_vertices
 from .remeshing import quality as q
 from .remeshing.arcs import LoopArcs
 from .remeshing.base import BaseBuilder, BaseMesh, sample_boundary
@@ -218,7 +218,7 @@ class _Context:
         c.filled = np.vstack([f] + c.fills).astype(np.int32)
         c.uv = parameterize(v, c.filled, loops[c.outer])
         c.arcs = LoopArcs.build(v, loops)
-        c.area3 = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+        c.area3 = face_areas(v, f)
         c.orig_loop = np.full(v.shape[0], -1, dtype=np.int64)
         for l, lp in enumerate(loops):
             c.orig_loop[lp] = l

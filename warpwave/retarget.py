@@ -38,9 +38,9 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from .frames import REASON_FORCED, LocalFrames, paired_frames
+from .frames import REASON_FORCED, LocalFrames, paired_frames, paired_frames_and_edge_frames
 from .hierarchy import Hierarchy
-from .mesh import check_vertex_shape, validate_vertices
+from .mesh import check_vertex_shape, face_areas, validate_vertices
 from .wavelets import WaveletTransform
 
 __all__ = ["Retargeter", "RetargetPlan", "base_area"]
@@ -81,15 +81,14 @@ def _twist(frames: np.ndarray, edge_frames: np.ndarray) -> np.ndarray:
 
 def base_area(vertices0: np.ndarray, faces0: np.ndarray) -> float:
     """Total area of a triangle mesh ((V, 3) float positions, (F, 3) int faces)."""
-    t = vertices0[faces0]
-    return float(0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1).sum())
+    return float(face_areas(vertices0, faces0).sum())
 
 
-def _edge_where(principal: LocalFrames, edge: LocalFrames, mask: np.ndarray) -> LocalFrames:
-    """``principal`` with the edge frame also at ``mask`` vertices (reason REASON_FORCED there), as
-    :func:`~warpwave.frames.paired_frames` with ``force_edge`` gives; both from one mesh and one call."""
+def _edge_where(principal: LocalFrames, edge_frames: np.ndarray, mask: np.ndarray) -> LocalFrames:
+    """``principal`` with the edge frame (n, 3, 3) also at ``mask`` vertices (reason REASON_FORCED there),
+    as :func:`~warpwave.frames.paired_frames` with ``force_edge`` gives; both from one mesh and one call."""
     extra = mask & ~principal.fallback
-    return LocalFrames(np.where(extra[:, None, None], edge.frames, principal.frames),
+    return LocalFrames(np.where(extra[:, None, None], edge_frames, principal.frames),
                        principal.fallback | mask,
                        np.where(extra, REASON_FORCED, principal.reason).astype(np.int8))
 
@@ -257,9 +256,8 @@ class Retargeter:
         kw = dict(vertex_ids=ids)
         if mode == "edge":
             return paired_frames(source, target, topo.faces, reference, mode="edge", **kw)
-        ps, pt = paired_frames(source, target, topo.faces, reference, mode="principal", **kw)
-        es, et = paired_frames(source, target, topo.faces, reference, mode="edge", **kw)
-        twist = _twist(ps.frames, es.frames) - _twist(pt.frames, et.frames)
+        ps, pt, es, et = paired_frames_and_edge_frames(source, target, topo.faces, reference, **kw)
+        twist = _twist(ps.frames, es) - _twist(pt.frames, et)
         disagree = np.abs(np.angle(np.exp(1j * twist))) > np.radians(self.max_twist)
         if not disagree.any():
             return ps, pt

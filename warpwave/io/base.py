@@ -41,6 +41,24 @@ def read_bytes(path, limit: int | None = None) -> bytes:
         raise AnimationFileError(path, f"cannot read: {e.strerror or e}") from None
 
 
+def read_point_cache_header(path, header, what: str) -> tuple[int, tuple]:
+    """(file size, the unpacked fields) of a fixed-size point-cache header ``header`` (a
+    :class:`struct.Struct`); AnimationFileError naming the format ``what`` if the file is shorter."""
+    size = file_size(path)
+    head = read_bytes(path, header.size)
+    if len(head) < header.size:
+        raise AnimationFileError(path, f"too short for {what} header ({len(head)} of {header.size} bytes)")
+    return size, header.unpack(head)
+
+
+def check_counts(path, frames: int, points: int) -> None:
+    """A point cache's declared counts: points > 0, frames >= 0 (AnimationFileError otherwise)."""
+    if points <= 0:
+        raise AnimationFileError(path, f"header declares {points} points; must be positive")
+    if frames < 0:
+        raise AnimationFileError(path, f"header declares {frames} frames; must not be negative")
+
+
 def expect_size(path, actual: int, header: int, frames: int, vertices: int, itemsize: int = 4,
                 extra: int = 0) -> None:
     """Check that a point cache holds exactly ``header + extra + frames*vertices*3*itemsize`` bytes.

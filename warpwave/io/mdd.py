@@ -15,13 +15,12 @@ so memory stays bounded at the cost of copying the data once.
 """
 from __future__ import annotations
 
-import os
 import shutil
 import struct
 
 import numpy as np
 
-from .base import MemmapReader, SideFileWriter, expect_size, file_size, read_bytes
+from .base import MemmapReader, SideFileWriter, check_counts, expect_size, read_bytes, read_point_cache_header
 from .errors import AnimationFileError
 
 __all__ = ["MddReader", "MddWriter", "DEFAULT_FRAME_RATE"]
@@ -34,15 +33,8 @@ _INT32_MAX = 2**31 - 1
 
 def read_header(path) -> dict:
     """Parse and validate header and times; checks the file size before reading the times."""
-    size = file_size(path)
-    head = read_bytes(path, HEADER_SIZE)
-    if len(head) < HEADER_SIZE:
-        raise AnimationFileError(path, f"too short for an MDD header ({len(head)} of {HEADER_SIZE} bytes)")
-    frames, points = _HEADER.unpack(head)
-    if frames < 0:
-        raise AnimationFileError(path, f"header declares {frames} frames; must not be negative")
-    if points <= 0:
-        raise AnimationFileError(path, f"header declares {points} points; must be positive")
+    size, (frames, points) = read_point_cache_header(path, _HEADER, "an MDD")
+    check_counts(path, frames, points)
     expect_size(path, size, HEADER_SIZE, frames, points, extra=4 * frames)
     times = np.frombuffer(read_bytes(path, HEADER_SIZE + 4 * frames)[HEADER_SIZE:], dtype=">f4")
     if not np.isfinite(times).all():

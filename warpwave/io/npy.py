@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import ast
 import lzma
-import os
 import struct
 import zipfile
 import zlib

@@ -19,7 +19,7 @@ import struct
 
 import numpy as np
 
-from .base import MemmapReader, expect_size, file_size, read_bytes
+from .base import MemmapReader, check_counts, expect_size, read_point_cache_header
 from .errors import AnimationFileError
 
 __all__ = ["Pc2Reader", "Pc2Writer", "SIGNATURE"]
@@ -32,19 +32,12 @@ _INT32_MAX = 2**31 - 1
 
 def read_header(path) -> dict:
     """Parse and validate the 32-byte header; checks the file size against the declared counts."""
-    size = file_size(path)
-    head = read_bytes(path, HEADER_SIZE)
-    if len(head) < HEADER_SIZE:
-        raise AnimationFileError(path, f"too short for a PC2 header ({len(head)} of {HEADER_SIZE} bytes)")
-    sig, version, points, start, rate, samples = _HEADER.unpack(head)
+    size, (sig, version, points, start, rate, samples) = read_point_cache_header(path, _HEADER, "a PC2")
     if sig != SIGNATURE:
         raise AnimationFileError(path, f"not a PC2 file: signature {sig!r}, expected {SIGNATURE!r}")
     if version != 1:
         raise AnimationFileError(path, f"unsupported PC2 version {version} (only version 1 exists)")
-    if points <= 0:
-        raise AnimationFileError(path, f"header declares {points} points; must be positive")
-    if samples < 0:
-        raise AnimationFileError(path, f"header declares {samples} frames; must not be negative")
+    check_counts(path, samples, points)
     if not (np.isfinite(start) and np.isfinite(rate) and rate > 0):
         raise AnimationFileError(path, f"header has startFrame {start!r}, sampleRate {rate!r}; "
                                        "need finite values and sampleRate > 0")

@@ -15,6 +15,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ..mesh import face_areas
+
 __all__ = ["hole_corners", "zipper_fill", "parameterize", "signed_areas"]
 
 
@@ -101,8 +103,7 @@ def parameterize(v: np.ndarray, f_filled: np.ndarray, rim: np.ndarray, slim_iter
 
     n = v.shape[0]
     lap = mean_value_laplacian(v, f_filled)
-    area = 0.5 * np.linalg.norm(np.cross(v[f_filled[:, 1]] - v[f_filled[:, 0]],
-                                         v[f_filled[:, 2]] - v[f_filled[:, 0]]), axis=1).sum()
+    area = face_areas(v, f_filled).sum()
     rim = np.ascontiguousarray(rim, dtype=np.int32)
     circle = igl.map_vertices_to_circle(v, rim) * np.sqrt(area / np.pi)
     inner = np.setdiff1d(np.arange(n), rim)
