@@ -131,6 +131,20 @@ class Remesh:
         flipped = q.flipped_normal_faces(xf, ff, x, np.asarray(faces), self.face_under)
         return {"flipped_normals": int(flipped.size), "min_angle_deg": float(q.face_min_angles(xf, ff).min())}
 
+    def retargeter(self, target_vertices, target_faces=None, landmarks=None, **options):
+        """The public pipeline: frames of this remesh's original topology -> frames of the target's.
+
+        See :class:`warpwave.pipeline.FaceRetargeter` (shapes, options, the residual level)."""
+        from .pipeline import FaceRetargeter
+        return FaceRetargeter.build(self, target_vertices, target_faces, landmarks, **options)
+
+    def transfer(self, vertices, faces, landmarks=None, **options) -> "Remesh":
+        """This remesh's connectivity put on another face of any topology (DESIGN.md §11).
+
+        See :func:`warpwave.correspondence.transfer`."""
+        from .correspondence import transfer
+        return transfer(self, vertices, faces, landmarks, **options)
+
     def __repr__(self) -> str:
         return (f"Remesh(levels={self.hierarchy.levels}, base_faces={self.hierarchy.faces(0).shape[0]}, "
                 f"fine_vertices={self.num_fine}, original_vertices={self.num_original})")
