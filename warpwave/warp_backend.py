@@ -54,6 +54,7 @@ import numpy as np
 import scipy.sparse as sp
 import warp as wp
 
+from .kernels import fused as FK
 from .kernels import lifting as K
 
 __all__ = ["WarpWavelets", "WarpSubdivision", "WarpRetargetPipeline", "resolve_device"]
@@ -142,6 +143,34 @@ def _vec3_table(x, n: int, name: str, device) -> wp.array:
     return wp.array(x.astype(np.float32), dtype=wp.vec3, device=device)
 
 
+def _fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, device) -> "FK.FusedTables":
+    """All levels' tables in one :class:`~warpwave.kernels.fused.FusedTables` (global vertex indices)."""
+    n = len(prediction)
+    wide = [sp.csr_matrix((N.data, N.indices, N.indptr), shape=(N.shape[0], sizes[-1])) for N in prediction]
+    p_ptr, p_idx, p_w = _upload_csr(sp.vstack(wide, format="csr"), device)   # old-vertex columns are global
+    u_off, u_nnz, ptrs, idx, w = [], [], [np.zeros(1, np.int64)], [], []
+    rows = 0
+    for j, a in enumerate(update):
+        u_off.append(rows)
+        u_nnz.append(a.nnz)
+        ptrs.append(a.indptr[1:].astype(np.int64) + sum(len(i) for i in idx))
+        idx.append(a.indices.astype(np.int64) + sizes[j])           # local new-vertex -> global vertex
+        w.append(a.data)
+        rows += a.shape[0]
+    u_idx = np.concatenate(idx) if sum(u_nnz) else np.zeros(1)
+    u_w = np.concatenate(w) if sum(u_nnz) else np.zeros(1)
+    t = FK.FusedTables()
+    t.sizes = wp.array(np.asarray(sizes, np.int32), dtype=wp.int32, device=device)
+    t.p_ptr, t.p_idx, t.p_w = p_ptr, p_idx, p_w
+    t.u_off = wp.array(np.asarray(u_off, np.int32), dtype=wp.int32, device=device)
+    t.u_nnz = wp.array(np.asarray(u_nnz, np.int32), dtype=wp.int32, device=device)
+    t.u_ptr = wp.array(np.concatenate(ptrs).astype(np.int32), dtype=wp.int32, device=device)
+    t.u_idx = wp.array(u_idx.astype(np.int32), dtype=wp.int32, device=device)
+    t.u_w = wp.array(u_w.astype(np.float32), dtype=wp.float32, device=device)
+    t.maps, t.map_details, t.s0, t.t0, t.num_levels = maps, int(map_details), s0, t0, n
+    return t
+
+
 # ---------------------------------------------------------------------------------------------------
 # array kinds
 
@@ -182,6 +211,19 @@ def _frames_shape(shape, v: int, name: str) -> tuple[int, bool]:
     if len(shape) == 3 and shape[1:] == (v, 3):
         return shape[0], False
     raise _shape_error(name, v, shape)
+
+
+def _host_view(a: wp.array, v: int, name: str) -> tuple[np.ndarray, wp.array | None]:
+    """(NumPy (F, v, 3) or (v, 3) view, the (F, v) vec3 warp array if pinned else None) of a warp cpu
+    array of vec3 (F, v) / (v,) or float32 (F, v, 3) / (v, 3)."""
+    if a.dtype in (wp.vec3, wp.float32, wp.vec3d, wp.float64) and a.is_contiguous:
+        view = a.numpy()                              # vec3 arrays come back with a trailing axis of 3
+        frames, _ = _frames_shape(view.shape, v, name)
+        if a.dtype in (wp.vec3d, wp.float64) or not a.pinned:
+            return view, None
+        flat = a if a.dtype == wp.vec3 else a.view(wp.vec3)
+        return view, flat.reshape((frames, v))
+    raise ValueError(f"{name} must be a contiguous warp cpu array of vec3 or float (..., 3), got dtype {a.dtype}")
 
 
 class _Runner:
@@ -243,11 +285,17 @@ class _Runner:
         if record is not None:
             record.append(cmd)
 
-    def _apply(self, x, v_in: int, v_out: int, name: str, enqueue):
-        """Run ``enqueue(src (c, v_in), dst (c, v_out))`` over all frames of ``x`` in its own kind."""
+    def _apply(self, x, v_in: int, v_out: int, name: str, enqueue, out=None):
+        """Run ``enqueue(src (c, v_in), dst (c, v_out))`` over all frames of ``x`` in its own kind; the
+        result goes into ``out`` where one is given (host data: NumPy or a warp cpu array)."""
         kind = _kind(x)
+        if kind == "warp" and x.device.is_cpu and not self.device.is_cpu:
+            kind = "numpy"                       # host data for a GPU pipeline (pinned: read by DMA)
+        if out is not None and kind != "numpy":
+            raise ValueError("out= takes host arrays (NumPy, or a warp cpu array) for host inputs; "
+                             f"got a {kind} input")
         if kind == "numpy":
-            return self._apply_numpy(x, v_in, v_out, name, enqueue)
+            return self._apply_numpy(x, v_in, v_out, name, enqueue, out)
         if kind == "torch":
             return self._apply_torch(x, v_in, v_out, name, enqueue)
         return self._apply_warp(x, v_in, v_out, name, enqueue, dlpack=(kind == "dlpack"))
@@ -260,18 +308,42 @@ class _Runner:
         bounds = np.linspace(0, frames, parts + 1).round().astype(int)
         return [[(a, min(a + step, hi)) for a in range(lo, hi, step)] for lo, hi in zip(bounds[:-1], bounds[1:])]
 
-    def _apply_numpy(self, x, v_in, v_out, name, enqueue):
+    def _apply_numpy(self, x, v_in, v_out, name, enqueue, out=None):
+        src_pinned = None
+        if isinstance(x, wp.array):              # a warp cpu array given to a GPU pipeline
+            x, src_pinned = _host_view(x, v_in, name)
         x = _real_array(x, name)
         frames, single = _frames_shape(x.shape, v_in, name)
         x = x.reshape(frames, v_in, 3)
-        out = np.empty((frames, v_out, 3), dtype=np.float32)
+        out_np, out_pinned = self._host_out(out, frames, single, v_out)
         if frames == 0:
             pass
         elif self.device.is_cpu:
-            self._numpy_cpu(x, out, v_in, v_out, enqueue)
+            self._numpy_cpu(x, out_np, v_in, v_out, enqueue)
         else:
-            self._numpy_cuda(x, out, v_in, v_out, enqueue)
-        return out[0] if single else out
+            self._numpy_cuda(x, out_np, v_in, v_out, enqueue, src_pinned, out_pinned)
+        if out is not None:
+            return out
+        return out_np[0] if single else out_np
+
+    def _host_out(self, out, frames: int, single: bool, v: int) -> tuple[np.ndarray, wp.array | None]:
+        """(F, v, 3) float32 NumPy view of the result buffer and, if it is pinned host memory, the warp
+        array for DMA: ``out`` (checked) or a new array."""
+        if out is None:
+            return np.empty((frames, v, 3), dtype=np.float32), None
+        want = (v, 3) if single else (frames, v, 3)
+        pinned = None
+        if isinstance(out, wp.array):
+            if not out.device.is_cpu:
+                raise ValueError(f"out must be a host array (NumPy or a warp cpu array), got one on {out.device}")
+            arr, pinned = _host_view(out, v, "out")
+        else:
+            arr = out
+        if not isinstance(arr, np.ndarray) or arr.dtype != np.float32 or not arr.flags.c_contiguous \
+                or not arr.flags.writeable or tuple(arr.shape) != want:
+            got = f"{arr.dtype} {tuple(arr.shape)}" if isinstance(arr, np.ndarray) else type(arr).__name__
+            raise ValueError(f"out must be a writeable C-contiguous float32 array of shape {want}, got {got}")
+        return arr.reshape(frames, v, 3), pinned
 
     def _numpy_cpu(self, x, out, v_in, v_out, enqueue):
         dst = wp.array(out, dtype=wp.vec3, device=self.device, copy=False)
@@ -279,7 +351,7 @@ class _Runner:
         src = wp.array(x, dtype=wp.vec3, device=self.device, copy=False) if zero_copy else None
         groups = self._ranges(x.shape[0], max(v_in, v_out), self.cpu_threads)
 
-        def run(group):
+        def run(slot, group):
             stage = None
             for a, b in group:
                 if zero_copy:
@@ -289,15 +361,35 @@ class _Runner:
                         stage = np.empty((group[0][1] - group[0][0], v_in, 3), dtype=np.float32)
                     np.copyto(stage[:b - a], x[a:b], casting="unsafe")
                     s = wp.array(stage[:b - a], dtype=wp.vec3, device=self.device, copy=False)
-                enqueue(s, dst[a:b], None)
+                enqueue(s, dst[a:b], None, slot)
 
         if len(groups) == 1:
-            run(groups[0])
+            run(0, groups[0])
         else:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(max_workers=self.cpu_threads)
-            for fut in [self._pool.submit(run, g) for g in groups]:
+            for fut in [self._workers().submit(run, g, group) for g, group in enumerate(groups)]:
                 fut.result()
+
+    def _workers(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=max(self.cpu_threads, self._host_copy_threads()))
+        return self._pool
+
+    def _host_copy_threads(self) -> int:
+        return 1 if self.device.is_cpu else min(8, _available_cores())
+
+    def _host_copy(self, dst: np.ndarray, src: np.ndarray):
+        """``dst[...] = src`` (float32 cast) split over the host copy threads: NumPy releases the GIL in
+        its copy loop, and one core alone reaches only part of the host's memory bandwidth."""
+        n = dst.shape[0]
+        k = min(self._host_copy_threads(), n)
+        if k <= 1 or dst.nbytes < (4 << 20):
+            np.copyto(dst, src, casting="unsafe")
+            return
+        cuts = np.linspace(0, n, k + 1).round().astype(int)
+        futs = [self._workers().submit(np.copyto, dst[a:b], src[a:b], casting="unsafe")
+                for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+        for f in futs:
+            f.result()
 
     def _buffers(self, key: str, rows: int, v: int, pinned: bool) -> wp.array:
         """Reused (rows, v) vec3 buffer, on the host (pinned) or on the device."""
@@ -308,37 +400,64 @@ class _Runner:
             self._staging[key] = buf
         return buf
 
-    def _numpy_cuda(self, x, out, v_in, v_out, enqueue):
-        """Host -> device -> host in chunks, double-buffered: the host copies of one chunk overlap the
-        device work of the other."""
+    def _streams(self):
+        """(copy-in stream, copy-out stream) of this pipeline's device, made once."""
+        st = self._staging.get("streams")
+        if st is None:
+            st = self._staging["streams"] = (wp.Stream(self.device), wp.Stream(self.device))
+        return st
+
+    def _numpy_cuda(self, x, out, v_in, v_out, enqueue, src_pinned=None, out_pinned=None):
+        """Host -> device -> host in chunks on three streams (copy in, compute, copy out), two buffer sets,
+        so the copies of one chunk overlap the compute of the next. Pinned host arrays (``src_pinned``,
+        ``out_pinned``: warp cpu arrays with ``pinned=True``) are read and written by DMA directly; other
+        host data goes through pinned staging buffers, copied by several host threads."""
         chunks = self._ranges(x.shape[0], max(v_in, v_out))[0]
         rows = chunks[0][1] - chunks[0][0]
+        direct_in = src_pinned is not None and x.dtype == np.float32
+        compute = wp.get_stream(self.device)
+        s_in, s_out = self._streams()
         sets = []
         for s in range(min(2, len(chunks))):
-            sets.append(dict(h_in=self._buffers(f"h_in{s}", rows, v_in, True),
+            sets.append(dict(h_in=None if direct_in else self._buffers(f"h_in{s}", rows, v_in, True),
                              d_in=self._buffers(f"d_in{s}", rows, v_in, False),
                              d_out=self._buffers(f"d_out{s}", rows, v_out, False),
-                             h_out=self._buffers(f"h_out{s}", rows, v_out, True), event=None, span=None))
-        stream = wp.get_stream(self.device)
+                             h_out=None if out_pinned is not None else self._buffers(f"h_out{s}", rows, v_out, True),
+                             copied_in=None, done=None, out_done=None, span=None))
 
         def drain(st):
-            wp.synchronize_event(st["event"])
+            wp.synchronize_event(st["out_done"])
             a, b = st["span"]
-            out[a:b] = st["h_out"].numpy()[:b - a]
-            st["event"] = None
+            if out_pinned is None:
+                self._host_copy(out[a:b], st["h_out"].numpy()[:b - a])
+            st["out_done"] = None
 
         for n, (a, b) in enumerate(chunks):
             st = sets[n % len(sets)]
-            if st["event"] is not None:
-                drain(st)
+            if st["out_done"] is not None:
+                drain(st)                       # also orders this set's reuse after its last chunk
             c = b - a
-            np.copyto(st["h_in"].numpy()[:c], x[a:b], casting="unsafe")
-            wp.copy(st["d_in"], st["h_in"], count=c * v_in, stream=stream)
+            if direct_in:
+                h_src = src_pinned[a:b]
+            else:
+                if st["copied_in"] is not None:
+                    wp.synchronize_event(st["copied_in"])
+                self._host_copy(st["h_in"].numpy()[:c], x[a:b])
+                h_src = st["h_in"]
+            wp.copy(st["d_in"], h_src, count=c * v_in, stream=s_in)
+            st["copied_in"] = s_in.record_event()
+            compute.wait_event(st["copied_in"])
             enqueue(st["d_in"][:c], st["d_out"][:c], None)
-            wp.copy(st["h_out"], st["d_out"], count=c * v_out, stream=stream)
-            st["event"] = stream.record_event()
+            st["done"] = compute.record_event()
+            s_out.wait_event(st["done"])
+            if out_pinned is not None:
+                wp.copy(out_pinned[a:b], st["d_out"], count=c * v_out, stream=s_out)
+            else:
+                wp.copy(st["h_out"], st["d_out"], count=c * v_out, stream=s_out)
+            st["out_done"] = s_out.record_event()
+            s_in.wait_event(st["done"])         # the next copy into this set's d_in waits for its compute
             st["span"] = (a, b)
-        for st in sorted((s for s in sets if s["event"] is not None), key=lambda s: s["span"][0]):
+        for st in sorted((s for s in sets if s["out_done"] is not None), key=lambda s: s["span"][0]):
             drain(st)
 
     def _warp_view(self, a: wp.array, v: int, name: str) -> tuple[wp.array, int, bool, bool]:
@@ -429,7 +548,7 @@ class WarpWavelets(_Runner):
                  max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES, device_chunk_frames: int | None = None):
         super().__init__(prediction, update, device, cpu_threads, max_chunk_bytes, device_chunk_frames)
 
-    def _enqueue_analyze(self, src, dst, record):
+    def _enqueue_analyze(self, src, dst, record, slot: int = 0):
         f = src.shape[0]
         top = self.num_levels - 1
         for j in range(top, -1, -1):
@@ -439,7 +558,7 @@ class WarpWavelets(_Runner):
             if j == top or not lv.lazy:       # the finest level also moves the old vertices into dst
                 self._launch(K.analysis_update, f, lv.v_old, [inp, self._no_vec3, 0, dst, *lv.u, lv.v_old], record)
 
-    def _enqueue_synthesize(self, src, dst, record):
+    def _enqueue_synthesize(self, src, dst, record, slot: int = 0):
         f = src.shape[0]
         for j, lv in enumerate(self.levels):
             old = src if j == 0 else dst
@@ -530,7 +649,7 @@ class WarpSubdivision(_Runner):
                  max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES, device_chunk_frames: int | None = None):
         super().__init__(prediction, None, device, cpu_threads, max_chunk_bytes, device_chunk_frames)
 
-    def _enqueue(self, src, dst, record):
+    def _enqueue(self, src, dst, record, slot: int = 0):
         f = src.shape[0]
         self._launch(K.copy_columns, f, self.sizes[0], [src, 0, dst, 0], record)
         for lv in self.levels:
@@ -539,6 +658,53 @@ class WarpSubdivision(_Runner):
     def subdivide(self, coarse):
         """Base positions (V_0, 3) / (F, V_0, 3) -> finest positions (V_n, 3) / (F, V_n, 3), same kind."""
         return self._apply(coarse, self.sizes[0], self.num_vertices(), "coarse", self._enqueue)
+
+
+KERNEL_CHOICES = ("auto", "fused", "multi")
+# Block shapes of the fused kernel (frames per block, threads per block) per device kind. cpu: one lane
+# per block (Warp's CPU tile semantics), four frames for independent accumulators.
+_FUSED_DEFAULTS = {"cpu": (4, 1), "cuda": (2, 256)}
+
+
+class _FusedChoice:
+    """The fused kernel a pipeline runs: tile capacity ("cpu": a scratch row), frames per block, threads
+    per block."""
+
+    def __init__(self, capacity, frames_per_block: int, block_dim: int):
+        self.capacity, self.frames_per_block, self.block_dim = capacity, frames_per_block, block_dim
+        self.kernel = FK.retarget_kernel(capacity, frames_per_block)
+
+    def __repr__(self) -> str:
+        return (f"fused(capacity={self.capacity}, frames_per_block={self.frames_per_block}, "
+                f"block_dim={self.block_dim})")
+
+
+def _choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim) -> _FusedChoice | None:
+    """The fused kernel where the frame block fits the device's shared memory per block (``auto``; on
+    the cpu device always), else None (the multi-launch kernels). ``kernel="fused"`` raises
+    ValueError where it does not fit; ``"multi"`` always returns None."""
+    if kernel == "multi":
+        return None
+    fpb_default, bd_default = _FUSED_DEFAULTS["cpu" if device.is_cpu else "cuda"]
+    fpb = fpb_default if frames_per_block is None else frames_per_block
+    if fpb not in FK.FRAMES_PER_BLOCK:
+        raise ValueError(f"frames_per_block must be one of {FK.FRAMES_PER_BLOCK}, got {frames_per_block!r}")
+    bd = bd_default if block_dim is None else block_dim
+    if isinstance(bd, bool) or not isinstance(bd, (int, np.integer)) or not 1 <= bd <= 1024:
+        raise ValueError(f"block_dim must be an integer in [1, 1024], got {block_dim!r}")
+    if device.is_cpu:
+        return _FusedChoice("cpu", fpb, 1)
+    fits = [c for c in FK.CAPACITIES if c >= vn]
+    limit = int(device.max_shared_memory_per_block)
+    if fits and FK.tile_bytes(fits[0], fpb) > limit:
+        fits = []
+    if not fits:
+        if kernel == "fused":
+            raise ValueError(f"the fused kernel needs {vn} vertices x {fpb} frames x 12 B of shared memory per "
+                             f"block; the largest tile is {FK.CAPACITIES[-1]} vertices and {device} allows "
+                             f"{limit} B per block")
+        return None
+    return _FusedChoice(fits[0], fpb, int(bd))
 
 
 class WarpRetargetPipeline(_Runner):
@@ -559,8 +725,11 @@ class WarpRetargetPipeline(_Runner):
 
     def __init__(self, prediction, update, coefficient_maps, source_neutral, target_neutral, device=None,
                  details_identity_from: int | None = None, *, cpu_threads: int | None = None,
-                 max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES, device_chunk_frames: int | None = None):
+                 max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES, device_chunk_frames: int | None = None,
+                 kernel: str = "auto", frames_per_block: int | None = None, block_dim: int | None = None):
         super().__init__(prediction, update, device, cpu_threads, max_chunk_bytes, device_chunk_frames)
+        if kernel not in KERNEL_CHOICES:
+            raise ValueError(f"kernel must be one of {KERNEL_CHOICES}, got {kernel!r}")
         v0, vn = self.sizes[0], self.num_vertices()
         maps = np.asarray(coefficient_maps, dtype=np.float64)
         if maps.ndim != 3 or maps.shape[1:] != (3, 3) or maps.shape[0] not in (v0, vn):
@@ -585,6 +754,15 @@ class WarpRetargetPipeline(_Runner):
         resid[top:] = t0[top:] - self.prediction[-1] @ t0[:top]
         self.target_residual = wp.array(resid.astype(np.float32), dtype=wp.vec3, device=self.device)
         self._preview = {}
+        self.fused = _choose_fused(self.device, vn, kernel, frames_per_block, block_dim)
+        self._fused_tables = None
+        if self.fused is not None:
+            self._fused_tables = _fused_tables(self.prediction, self.update, self.sizes, self.maps, self.map_details,
+                                               self.source_neutral, self.target_neutral, self.device)
+            if self.device.is_cpu:          # one scratch row per worker thread (concurrent launches)
+                self._scratch = wp.zeros((self.cpu_threads, vn), dtype=FK.block_type(self.fused.frames_per_block),
+                                         device=self.device)
+            wp.load_module(self.fused.kernel.module, device=self.device)
 
     @classmethod
     def from_plan(cls, plan, device=None, **kwargs) -> "WarpRetargetPipeline":
@@ -592,9 +770,33 @@ class WarpRetargetPipeline(_Runner):
         return cls(plan.prediction, plan.update, plan.coefficient_maps, plan.source_neutral,
                    plan.target_neutral, device=device, details_identity_from=plan.identity_from, **kwargs)
 
-    def _enqueue(self, src, dst, record):
-        """Launches of one chunk: source frames ``src`` (c, V_n) -> target frames ``dst`` (c, V_n); the
-        coefficients live in ``dst`` in between (the whole transform runs in place in the output)."""
+    def _enqueue(self, src, dst, record, slot: int = 0):
+        """Launches of one chunk: source frames ``src`` (c, V_n) -> target frames ``dst`` (c, V_n): one
+        fused launch (:attr:`fused`) or the multi-launch sequence. ``slot``: the cpu worker's scratch row."""
+        if self.fused is not None:
+            self._enqueue_fused(src, dst, record, slot)
+        else:
+            self._enqueue_multi(src, dst, record)
+
+    def _enqueue_fused(self, src, dst, record, slot: int = 0):
+        """One launch, one block per ``frames_per_block`` frames (:mod:`warpwave.kernels.fused`)."""
+        f = src.shape[0]
+        if f == 0:
+            return
+        fz = self.fused
+        blocks = -(-f // fz.frames_per_block)
+        if self.device.is_cpu:
+            cmd = wp.launch(fz.kernel, dim=blocks, inputs=[src, dst, self._fused_tables, self._scratch, slot],
+                            device=self.device, record_cmd=record is not None)
+        else:
+            cmd = wp.launch_tiled(fz.kernel, dim=[blocks], inputs=[src, dst, self._fused_tables],
+                                  block_dim=fz.block_dim, device=self.device, record_cmd=record is not None)
+        if record is not None:
+            record.append(cmd)
+
+    def _enqueue_multi(self, src, dst, record, slot: int = 0):
+        """The multi-launch sequence (:mod:`warpwave.kernels.lifting`); the coefficients live in ``dst``
+        in between (the whole transform runs in place in the output)."""
         f = src.shape[0]
         n = self.num_levels
         md, maps, s0, t0 = self.map_details, self.maps, self.source_neutral, self.target_neutral
@@ -617,10 +819,22 @@ class WarpRetargetPipeline(_Runner):
             self._launch(K.synthesis_predict, f, lv.n_new,
                          [dst, dst, *lv.p, lv.v_old, maps, md, self.target_residual, int(last)], record)
 
-    def retarget(self, source_frames):
-        """Source frames (V_n, 3) / (F, V_n, 3) -> target frames of the same shape, float32, same kind."""
+    def retarget(self, source_frames, out=None):
+        """Source frames (V_n, 3) / (F, V_n, 3) -> target frames of the same shape, float32, same kind.
+
+        out : for host input (NumPy, or a warp cpu array), the float32 C-contiguous host array of the
+            result's shape to write into (NumPy, or a warp cpu array of vec3 / float32; returned). A
+            pinned warp cpu array (``wp.empty(..., device="cpu", pinned=True)``, see
+            :meth:`pinned_frames`) is written by DMA without staging; so is a pinned float32 input read.
+        """
         v = self.num_vertices()
-        return self._apply(source_frames, v, v, "source_frames", self._enqueue)
+        return self._apply(source_frames, v, v, "source_frames", self._enqueue, out)
+
+    def pinned_frames(self, frames: int) -> wp.array:
+        """A new (frames, V_n) vec3 host array in pinned (page-locked) memory when the pipeline runs on
+        CUDA (plain host memory on cpu), for :meth:`retarget` input or ``out=``; ``.numpy()`` is its
+        (frames, V_n, 3) float32 view."""
+        return wp.empty((frames, self.num_vertices()), dtype=wp.vec3, device="cpu", pinned=self.device.is_cuda)
 
     # -- preview ----------------------------------------------------------------------------------
     def preview(self, frame):
@@ -694,4 +908,4 @@ class WarpRetargetPipeline(_Runner):
             wp.capture_launch(p["graph"])
             wp.copy(dst, p["d_out"])
 
-        return self._apply(frame, v, v, "frame", lambda s, d, _rec: run(s, d))
+        return self._apply(frame, v, v, "frame", lambda s, d, *_: run(s, d))

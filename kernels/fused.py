@@ -1,0 +1,287 @@
+"""The whole retarget of a block of frames in one launch: the frames live in shared memory.
+
+One thread block (CTA) takes ``FPB`` consecutive frames (one to four) and runs every stage of
+``T = T0 + synthesize(M . analyze(S - S0))`` on them without leaving the block: it loads the source
+frames minus the source neutral into a shared-memory tile, runs the 2n analysis and 2n synthesis
+lifting stages there with a block barrier after each round of writes, and stores the tile plus the
+target neutral once. DRAM then sees each source frame read once and each target frame written once
+(the floor's 24 B per vertex-frame); the tables are read from L2, once per block of ``FPB`` frames.
+
+Layout. The tile has one element per vertex, a ``(FPB, 3)`` float32 matrix: row ``q`` is frame
+``FPB b + q`` of block ``b``. So one gather of a stencil entry reads the vertex for every frame of the
+block at once and each (index, weight) entry is read once per block. The tile holds ``capacity``
+vertices (a compile-time constant, :data:`CAPACITIES`); the bridge picks the smallest that fits.
+
+Why it is safe in place. A stage writes one vertex set and reads a disjoint one (prediction: new
+vertices of level j from old ones; update: old vertices from new ones; the level-0 step and the
+synthesis prediction read and write their own vertex in one thread), so the rounds of a stage need
+no barrier between reading and writing; :func:`warp.tile_scatter_masked` ends with the block barrier
+that orders one stage's writes before the next stage's reads.
+
+Tables (:class:`FusedTables`, one struct, all levels concatenated, global vertex indices):
+
+- prediction rows of all new vertices: row ``i - V_0`` is new vertex ``i`` (``p_ptr``, ``p_idx``
+  old-vertex indices, ``p_w``);
+- update rows of all levels: level ``j``'s row ``i`` is row ``u_off[j] + i``; ``u_idx`` are global
+  vertex indices of new vertices of level ``j``; ``u_nnz[j] == 0`` marks a lazy level (skipped);
+- ``sizes`` V_0..V_n; ``maps`` (V_n,) mat33, ``map_details`` (0: detail maps are the identity);
+  ``s0``, ``t0`` the neutrals.
+
+On the ``cpu`` device a block is one lane (Warp's CPU tile semantics, ``block_dim`` resolves to 1):
+the same code then walks the vertices one after another with the frame block in a cache-resident
+buffer, which is also the fused cpu path.
+"""
+from typing import Any
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+__all__ = ["CAPACITIES", "FRAMES_PER_BLOCK", "FusedTables", "block_type", "retarget_kernel", "tile_bytes"]
+
+# Vertices a tile holds; the bridge takes the smallest that fits the mesh. 6144 covers the paper
+# scale (5,214 vertices) at 73.7 KB per frame, 16384 is the largest one-frame tile under an H100's
+# 227 KB per block.
+CAPACITIES = (2048, 6144, 16384)
+FRAMES_PER_BLOCK = (1, 2, 3, 4)
+_VERTEX_BYTES = 12
+
+
+def tile_bytes(capacity: int, frames_per_block: int) -> int:
+    """Shared memory of one block's tile in bytes."""
+    return capacity * frames_per_block * _VERTEX_BYTES
+
+
+@wp.struct
+class FusedTables:
+    sizes: wp.array(dtype=wp.int32)
+    p_ptr: wp.array(dtype=wp.int32)
+    p_idx: wp.array(dtype=wp.int32)
+    p_w: wp.array(dtype=wp.float32)
+    u_off: wp.array(dtype=wp.int32)
+    u_nnz: wp.array(dtype=wp.int32)
+    u_ptr: wp.array(dtype=wp.int32)
+    u_idx: wp.array(dtype=wp.int32)
+    u_w: wp.array(dtype=wp.float32)
+    maps: wp.array(dtype=wp.mat33)
+    map_details: int
+    s0: wp.array(dtype=wp.vec3)
+    t0: wp.array(dtype=wp.vec3)
+    num_levels: int
+
+
+@wp.func
+def _entry(idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), e: int, end: int):
+    """(index, weight) of CSR entry ``e`` of a row ending at ``end``; past the end the row's last
+    index and an exact 0 weight (adds an exact zero), so four entries can be issued at once."""
+    c = wp.min(e, end - 1)
+    return idx[c], wp.where(e < end, w[c], 0.0)
+
+
+def _make(fpb: int, capacities):
+    """The cpu kernel (scratch array) and one CUDA kernel per tile capacity, for ``fpb`` frames per block."""
+    nf = wp.constant(fpb)
+    Block = wp.types.matrix(shape=(fpb, 3), dtype=wp.float32)
+
+    def put(buf: wp.array(dtype=Block), i: int, x: Block, ok: bool):
+        """Write one vertex of the block (scratch array: one lane, nothing to wait for)."""
+        if ok:
+            buf[i] = x
+
+    put = wp.func(put, name=f"put_f{fpb}_cpu")
+
+    def gather(buf: Any, idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), start: int, end: int,
+               acc: Block):
+        """``acc + sum_e w_e buf[idx_e]`` over entries start..end, four entries in flight."""
+        e = start
+        while e < end:
+            ja, wa = _entry(idx, w, e, end)
+            jb, wb = _entry(idx, w, e + 1, end)
+            jc, wc = _entry(idx, w, e + 2, end)
+            jd, wd = _entry(idx, w, e + 3, end)
+            acc = acc + wa * buf[ja] + wb * buf[jb] + wc * buf[jc] + wd * buf[jd]
+            e = e + 4
+        return acc
+
+    gather = wp.func(gather, name=f"gather_f{fpb}")
+
+    def gather_mapped(buf: Any, idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+                      maps: wp.array(dtype=wp.mat33), start: int, end: int, acc: Block):
+        """``acc + sum_e w_e buf[idx_e] M_(idx_e)^T`` (each frame row mapped by its coefficient map)."""
+        e = start
+        while e < end:
+            ja, wa = _entry(idx, w, e, end)
+            jb, wb = _entry(idx, w, e + 1, end)
+            acc = acc + wa * (buf[ja] * wp.transpose(maps[ja])) + wb * (buf[jb] * wp.transpose(maps[jb]))
+            e = e + 2
+        return acc
+
+    gather_mapped = wp.func(gather_mapped, name=f"gather_mapped_f{fpb}")
+
+    def make_body(put, suffix: str):
+        """The stages of one block, written once, with the vertex writer ``put`` of one buffer kind."""
+
+        def run_block(buf: Any, src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), tb: FusedTables,
+                      block: int, lane: int, bd: int):
+            """Every stage of the retarget for the frames of ``block``; ``lane`` of ``bd`` threads."""
+            frames = dst.shape[0]
+            f0 = block * nf
+            real = wp.min(nf, frames - f0)                  # frames of this block that exist
+            vn = tb.sizes[tb.num_levels]
+            v0 = tb.sizes[0]
+
+            # load S - S0 (rows past the last frame repeat it, so every value is finite)
+            rounds = (vn + bd - 1) // bd
+            for r in range(rounds):
+                i = r * bd + lane
+                ok = i < vn
+                x = Block()
+                if ok:
+                    n = tb.s0[i]
+                    for q in range(nf):
+                        x[q] = src[f0 + wp.min(q, real - 1), i] - n
+                put(buf, i, x, ok)
+
+            # analysis, finest to coarsest
+            for jj in range(tb.num_levels):
+                j = tb.num_levels - 1 - jj
+                vj = tb.sizes[j]
+                nj = tb.sizes[j + 1] - vj
+                rounds = (nj + bd - 1) // bd
+                for r in range(rounds):
+                    k = r * bd + lane
+                    ok = k < nj
+                    d = Block()
+                    if ok:
+                        row = vj + k - v0
+                        d = buf[vj + k] - gather(buf, tb.p_idx, tb.p_w, tb.p_ptr[row], tb.p_ptr[row + 1], Block())
+                    put(buf, vj + k, d, ok)
+                if j > 0 and tb.u_nnz[j] > 0:
+                    rounds = (vj + bd - 1) // bd
+                    for r in range(rounds):
+                        i = r * bd + lane
+                        ok = i < vj
+                        c = Block()
+                        if ok:
+                            row = tb.u_off[j] + i
+                            c = gather(buf, tb.u_idx, tb.u_w, tb.u_ptr[row], tb.u_ptr[row + 1], buf[i])
+                        put(buf, i, c, ok)
+
+            # level 0: analysis update, coarse map, synthesis update in one thread per base vertex
+            rounds = (v0 + bd - 1) // bd
+            for r in range(rounds):
+                i = r * bd + lane
+                ok = i < v0
+                c = Block()
+                if ok:
+                    c = buf[i]
+                    back = Block()
+                    if tb.u_nnz[0] > 0:
+                        start = tb.u_ptr[tb.u_off[0] + i]
+                        end = tb.u_ptr[tb.u_off[0] + i + 1]
+                        c = gather(buf, tb.u_idx, tb.u_w, start, end, c)
+                        if tb.map_details != 0:
+                            back = gather_mapped(buf, tb.u_idx, tb.u_w, tb.maps, start, end, back)
+                        else:
+                            back = gather(buf, tb.u_idx, tb.u_w, start, end, back)
+                    c = c * wp.transpose(tb.maps[i]) - back
+                put(buf, i, c, ok)
+
+            # synthesis, coarsest to finest (the details are mapped where they are read)
+            for j in range(tb.num_levels):
+                vj = tb.sizes[j]
+                nj = tb.sizes[j + 1] - vj
+                if j > 0 and tb.u_nnz[j] > 0:
+                    rounds = (vj + bd - 1) // bd
+                    for r in range(rounds):
+                        i = r * bd + lane
+                        ok = i < vj
+                        c = Block()
+                        if ok:
+                            row = tb.u_off[j] + i
+                            if tb.map_details != 0:
+                                c = buf[i] - gather_mapped(buf, tb.u_idx, tb.u_w, tb.maps, tb.u_ptr[row],
+                                                           tb.u_ptr[row + 1], Block())
+                            else:
+                                c = buf[i] - gather(buf, tb.u_idx, tb.u_w, tb.u_ptr[row], tb.u_ptr[row + 1], Block())
+                        put(buf, i, c, ok)
+                rounds = (nj + bd - 1) // bd
+                for r in range(rounds):
+                    k = r * bd + lane
+                    ok = k < nj
+                    x = Block()
+                    if ok:
+                        i = vj + k
+                        x = buf[i]
+                        if tb.map_details != 0:
+                            x = x * wp.transpose(tb.maps[i])
+                        row = i - v0
+                        x = gather(buf, tb.p_idx, tb.p_w, tb.p_ptr[row], tb.p_ptr[row + 1], x)
+                    put(buf, vj + k, x, ok)
+
+            # store T0 + E for the block's real frames
+            rounds = (vn + bd - 1) // bd
+            for r in range(rounds):
+                i = r * bd + lane
+                if i < vn:
+                    x = buf[i]
+                    t = tb.t0[i]
+                    for q in range(nf):
+                        if q < real:
+                            dst[f0 + q, i] = x[q] + t
+
+        return wp.func(run_block, name=f"run_block_f{fpb}_{suffix}")
+
+    run_block = make_body(put, "cpu")
+
+    def retarget_cpu(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), tb: FusedTables,
+                     scratch: wp.array2d(dtype=Block), slot: int):
+        block = wp.tid()
+        run_block(scratch[slot], src, dst, tb, block, 0, 1)
+
+    kernels = {"cpu": wp.kernel(retarget_cpu, name=f"retarget_fused_cpu_f{fpb}", module="unique")}
+    for capacity in capacities:
+        tile_put = _tile_put(capacity, fpb, Block)
+        kernels[capacity] = _make_tiled(capacity, fpb, Block, make_body(tile_put, f"c{capacity}"))
+    return kernels
+
+
+def _tile_put(capacity: int, fpb: int, Block):
+    def put(buf: wp.tile(dtype=Block, shape=(capacity,)), i: int, x: Block, ok: bool):
+        """Write one vertex of the block; every thread calls it, and it ends with the block barrier."""
+        wp.tile_scatter_masked(buf, i, x, ok)
+
+    return wp.func(put, name=f"put_f{fpb}_c{capacity}")
+
+
+def _make_tiled(capacity: int, fpb: int, Block, run_block):
+    cap = wp.constant(capacity)
+
+    def retarget(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), tb: FusedTables):
+        block, lane = wp.tid()
+        buf = wp.tile_zeros(shape=cap, dtype=Block, storage="shared")
+        run_block(buf, src, dst, tb, block, lane, wp.block_dim())
+
+    return wp.kernel(retarget, name=f"retarget_fused_c{capacity}_f{fpb}", module="unique")
+
+
+_KERNELS = {f: _make(f, CAPACITIES) for f in FRAMES_PER_BLOCK}
+
+
+def retarget_kernel(capacity: int | str, frames_per_block: int) -> wp.Kernel:
+    """The fused retarget kernel for ``frames_per_block`` frames per block.
+
+    capacity : a tile capacity of :data:`CAPACITIES` (CUDA; launch with ``wp.launch_tiled(kernel,
+        dim=ceil(F / frames_per_block), inputs=[src, dst, tables], block_dim=...)``), or ``"cpu"``: the
+        cpu form, ``wp.launch(kernel, dim=ceil(F / frames_per_block), inputs=[src, dst, tables,
+        scratch, slot])`` with ``scratch`` a (slots, V_n) array of :func:`block_type` and ``slot`` the
+        row this launch may use (concurrent launches need distinct rows).
+
+    ``src``, ``dst``: (F, V_n) vec3 float32; they may be the same array (a block reads its frames
+    before it writes them). ``tables``: a :class:`FusedTables`."""
+    return _KERNELS[frames_per_block][capacity]
+
+
+def block_type(frames_per_block: int):
+    """The (frames_per_block, 3) float32 matrix type of one vertex of a frame block."""
+    return wp.types.matrix(shape=(frames_per_block, 3), dtype=wp.float32)
