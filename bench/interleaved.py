@@ -6,7 +6,9 @@
 between blocks (measured here: the same kernels at 7,604 and 4,431 frames/s two hours apart) the ratio
 of two rows moves with the drift. This script alternates one SciPy call and one Warp call on the same
 frames (paper scale: 5,214 vertices, 3 levels), so both see the same machine, and reports the median
-of the per-pair ratios with its range. Prints a table and writes ``interleaved_cpu.json`` to ``--out``.
+of the per-pair ratios with its range. Each round times SciPy, then the fused Warp kernel (the default,
+``kernel="auto"`` on cpu) and the multi-launch kernels (``kernel="multi"``, the previous path), so one
+run gives both ratios. Prints a table and writes ``interleaved_cpu.json`` to ``--out``.
 """
 from __future__ import annotations
 
@@ -38,18 +40,21 @@ def main(argv=None) -> int:
     w, _ = remeshed_workload("paper", 3, 90)
     ref = Retargeter(w.hierarchy, w.source_neutral, w.target_neutral)
     fast = WarpRetargetPipeline.from_plan(ref.plan, device="cpu", cpu_threads=a.threads)
+    multi = WarpRetargetPipeline.from_plan(ref.plan, device="cpu", cpu_threads=a.threads, kernel="multi")
     X = w.frames(a.frames)
-    ref.retarget(X[:8])
-    fast.retarget(X[:8])                                           # warm-up: module load, buffers
-    pairs = []
+    for f in (ref, fast, multi):
+        f.retarget(X[:8])                                          # warm-up: module load, buffers
+    rounds = []
     for _ in range(a.repeats):
-        t = time.perf_counter()
-        ref.retarget(X)
-        t_ref = time.perf_counter() - t
-        t = time.perf_counter()
-        fast.retarget(X)
-        pairs.append((t_ref, time.perf_counter() - t))
+        times = []
+        for f in (ref, fast, multi):
+            t = time.perf_counter()
+            f.retarget(X)
+            times.append(time.perf_counter() - t)
+        rounds.append(times)
+    pairs = [(r, f) for r, f, _ in rounds]
     ratios = [r / f for r, f in pairs]
+    ratios_multi = [r / m for r, _, m in rounds]
     res = {
         "meta": {"command": f"python -m bench.interleaved --frames {a.frames} --repeats {a.repeats} "
                             f"--threads {a.threads}",
@@ -57,18 +62,26 @@ def main(argv=None) -> int:
                  "cpu_count": os.cpu_count(), "git_commit": _git_commit(), "versions": _versions(),
                  "loadavg_start": list(os.getloadavg())},
         "workload": {"name": "paper", "vertices": int(w.num_vertices), "frames": a.frames},
+        "warp_kernel": repr(fast.fused),
         "scipy_frames_per_s": a.frames / statistics.median(r for r, _ in pairs),
         "warp_cpu_frames_per_s": a.frames / statistics.median(f for _, f in pairs),
+        "warp_cpu_multi_frames_per_s": a.frames / statistics.median(m for _, _, m in rounds),
         "warp_threads": a.threads,
         "ratio_median": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios),
-        "pairs_s": pairs,
+        "ratio_multi_median": statistics.median(ratios_multi), "ratio_multi_min": min(ratios_multi),
+        "ratio_multi_max": max(ratios_multi),
+        "pairs_s": pairs, "rounds_s": rounds,
     }
-    print(f"paper scale, {w.num_vertices} vertices, F = {a.frames}, {a.repeats} interleaved pairs")
-    print(f"{'path':<32} {'median frames/s':>16}")
-    print(f"{'scipy reference (f64)':<32} {res['scipy_frames_per_s']:>16,.0f}")
-    print(f"{f'warp cpu batch, {a.threads} threads':<32} {res['warp_cpu_frames_per_s']:>16,.0f}")
-    print(f"warp / scipy per pair: median {res['ratio_median']:.2f}x (min {res['ratio_min']:.2f}x, "
+    res["meta"]["loadavg_end"] = list(os.getloadavg())
+    print(f"paper scale, {w.num_vertices} vertices, F = {a.frames}, {a.repeats} interleaved rounds")
+    print(f"{'path':<40} {'median frames/s':>16}")
+    print(f"{'scipy reference (f64)':<40} {res['scipy_frames_per_s']:>16,.0f}")
+    print(f"{f'warp cpu fused, {a.threads} threads':<40} {res['warp_cpu_frames_per_s']:>16,.0f}")
+    print(f"{f'warp cpu multi-launch, {a.threads} threads':<40} {res['warp_cpu_multi_frames_per_s']:>16,.0f}")
+    print(f"fused / scipy per pair: median {res['ratio_median']:.2f}x (min {res['ratio_min']:.2f}x, "
           f"max {res['ratio_max']:.2f}x)")
+    print(f"multi / scipy per pair: median {res['ratio_multi_median']:.2f}x (min {res['ratio_multi_min']:.2f}x, "
+          f"max {res['ratio_multi_max']:.2f}x)")
     os.makedirs(a.out, exist_ok=True)
     path = os.path.join(a.out, "interleaved_cpu.json")
     with open(path, "w") as fh:

@@ -39,10 +39,11 @@ wp.set_module_options({"enable_backward": False})
 
 __all__ = ["CAPACITIES", "FRAMES_PER_BLOCK", "FusedTables", "block_type", "retarget_kernel", "tile_bytes"]
 
-# Vertices a tile holds; the bridge takes the smallest that fits the mesh. 6144 covers the paper
-# scale (5,214 vertices) at 73.7 KB per frame, 16384 is the largest one-frame tile under an H100's
-# 227 KB per block.
-CAPACITIES = (2048, 6144, 16384)
+# Vertices a tile holds; the bridge takes the smallest that fits the mesh (a kernel is compiled only
+# when first launched). 5632 covers the paper scale (5,214 vertices) at 67.6 KB per frame, so three
+# one-frame blocks fit an H100 SM's 228 KB; 19200 x 12 B = 230 KB is the largest one-frame tile under
+# an H100's 227 KiB per block.
+CAPACITIES = (1024, 2048, 4096, 5632, 8192, 12288, 16384, 19200)
 FRAMES_PER_BLOCK = (1, 2, 3, 4)
 _VERTEX_BYTES = 12
 
@@ -239,7 +240,8 @@ def _make(fpb: int, capacities):
         block = wp.tid()
         run_block(scratch[slot], src, dst, tb, block, 0, 1)
 
-    kernels = {"cpu": wp.kernel(retarget_cpu, name=f"retarget_fused_cpu_f{fpb}", module="unique")}
+    kernels = {"cpu": wp.kernel(retarget_cpu, name=f"retarget_fused_cpu_f{fpb}", module="unique",
+                                 enable_backward=False)}
     for capacity in capacities:
         tile_put = _tile_put(capacity, fpb, Block)
         kernels[capacity] = _make_tiled(capacity, fpb, Block, make_body(tile_put, f"c{capacity}"))
@@ -262,7 +264,8 @@ def _make_tiled(capacity: int, fpb: int, Block, run_block):
         buf = wp.tile_zeros(shape=cap, dtype=Block, storage="shared")
         run_block(buf, src, dst, tb, block, lane, wp.block_dim())
 
-    return wp.kernel(retarget, name=f"retarget_fused_c{capacity}_f{fpb}", module="unique")
+    return wp.kernel(retarget, name=f"retarget_fused_c{capacity}_f{fpb}", module="unique",
+                     enable_backward=False)
 
 
 _KERNELS = {f: _make(f, CAPACITIES) for f in FRAMES_PER_BLOCK}

@@ -289,8 +289,8 @@ class _Runner:
         """Run ``enqueue(src (c, v_in), dst (c, v_out))`` over all frames of ``x`` in its own kind; the
         result goes into ``out`` where one is given (host data: NumPy or a warp cpu array)."""
         kind = _kind(x)
-        if kind == "warp" and x.device.is_cpu and not self.device.is_cpu:
-            kind = "numpy"                       # host data for a GPU pipeline (pinned: read by DMA)
+        if kind == "warp" and x.device.is_cpu and (self.device.is_cuda or out is not None):
+            kind = "numpy"                       # host data (for a GPU pipeline: pinned is read by DMA)
         if out is not None and kind != "numpy":
             raise ValueError("out= takes host arrays (NumPy, or a warp cpu array) for host inputs; "
                              f"got a {kind} input")
@@ -680,31 +680,32 @@ class _FusedChoice:
 
 
 def _choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim) -> _FusedChoice | None:
-    """The fused kernel where the frame block fits the device's shared memory per block (``auto``; on
-    the cpu device always), else None (the multi-launch kernels). ``kernel="fused"`` raises
-    ValueError where it does not fit; ``"multi"`` always returns None."""
+    """The fused kernel where a frame block fits the device's shared memory per block, else None (the
+    multi-launch kernels). ``auto``: on cpu always (a scratch row, no size limit); on CUDA the smallest
+    tile capacity >= ``vn`` with the most frames per block, up to the default, that fit.
+    ``kernel="fused"`` raises ValueError where it does not fit; ``"multi"`` returns None."""
     if kernel == "multi":
         return None
     fpb_default, bd_default = _FUSED_DEFAULTS["cpu" if device.is_cpu else "cuda"]
-    fpb = fpb_default if frames_per_block is None else frames_per_block
-    if fpb not in FK.FRAMES_PER_BLOCK:
+    if frames_per_block is not None and frames_per_block not in FK.FRAMES_PER_BLOCK:
         raise ValueError(f"frames_per_block must be one of {FK.FRAMES_PER_BLOCK}, got {frames_per_block!r}")
     bd = bd_default if block_dim is None else block_dim
     if isinstance(bd, bool) or not isinstance(bd, (int, np.integer)) or not 1 <= bd <= 1024:
         raise ValueError(f"block_dim must be an integer in [1, 1024], got {block_dim!r}")
     if device.is_cpu:
-        return _FusedChoice("cpu", fpb, 1)
-    fits = [c for c in FK.CAPACITIES if c >= vn]
+        return _FusedChoice("cpu", frames_per_block or fpb_default, 1)
     limit = int(device.max_shared_memory_per_block)
-    if fits and FK.tile_bytes(fits[0], fpb) > limit:
-        fits = []
-    if not fits:
-        if kernel == "fused":
-            raise ValueError(f"the fused kernel needs {vn} vertices x {fpb} frames x 12 B of shared memory per "
-                             f"block; the largest tile is {FK.CAPACITIES[-1]} vertices and {device} allows "
-                             f"{limit} B per block")
-        return None
-    return _FusedChoice(fits[0], fpb, int(bd))
+    caps = [c for c in FK.CAPACITIES if c >= vn]
+    tries = [frames_per_block] if frames_per_block is not None else list(range(fpb_default, 0, -1))
+    for fpb in tries:
+        if caps and FK.tile_bytes(caps[0], fpb) <= limit:
+            return _FusedChoice(caps[0], fpb, int(bd))
+    if kernel == "fused":
+        fpb = tries[-1]
+        raise ValueError(f"the fused kernel does not fit: {vn} vertices x {fpb} frames x 12 B of shared memory "
+                         f"per block (tiles hold at most {FK.CAPACITIES[-1]} vertices; {device} allows {limit} B "
+                         f"per block); use kernel='auto' or 'multi'")
+    return None
 
 
 class WarpRetargetPipeline(_Runner):

@@ -1,0 +1,316 @@
+"""The fused retarget kernel against the multi-launch kernels, in one run on one device (issue 14).
+
+    python -m bench.fused --export DIR            # on any machine: remesh + plan -> DIR/plan-*.npz
+    python -m bench.fused --plans DIR [--device cuda] [--out DIR] [--frames 100000]
+
+The export builds the paper (5,214 vertices) and production (81,534) workloads of :mod:`bench.workloads`
+and their default :class:`warpwave.Retargeter` plans and saves them (tables, maps, neutrals and the four
+expression deltas the frames are blended from), so the timing machine needs neither the remesher nor
+the face data. The timing run then measures, each row with the reference timed beside it:
+
+- the copy floor: a device-to-device copy of 1 GiB (bytes read + written per second);
+- batch, device-resident: the multi-launch kernels (``kernel="multi"``, the previous baseline) and
+  the fused kernel for several (frames per block, threads per block), as frames/s and the fraction of
+  the floor F x Vn x 24 B / bandwidth;
+- preview, one frame in a CUDA graph, host in / host out and device in / device out;
+- batch with host data: NumPy in / NumPy out (new output per call, and ``out=``), pinned in / pinned
+  out, and the pinned H2D and D2H copies alone;
+- agreement: the fused kernel against the multi-launch kernels and against the float64 reference
+  (SciPy, on the host) on the first frames, with the test suite's bound.
+
+The JSON follows ``bench/run.py``'s schema: ``batch`` rows (workload, path, device, frames,
+frames_per_s, fraction_of_floor), ``preview`` rows (median_us), ``meta.date``, ``meta.gpu``.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.timing import measure  # noqa: E402
+
+_PERIODS = np.array([97.0, 61.0, 43.0, 29.0])      # bench.workloads' blend periods and phases
+_PHASES = np.array([0.0, 1.3, 2.1, 4.0])
+
+
+# -------------------------------------------------------------------------------------------------
+# plans
+
+
+def export(out: Path) -> list[Path]:
+    """Build the two workloads and their plans; write ``plan-<name>.npz``; return the paths."""
+    import warpwave as ww
+    from bench.workloads import remeshed_workload
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, levels in (("paper", 3), ("production", 5)):
+        w, _ = remeshed_workload(name, levels, 90)
+        plan = ww.Retargeter(w.hierarchy, w.source_neutral, w.target_neutral).plan
+        arrays = dict(levels=levels, identity_from=plan.identity_from, maps=plan.coefficient_maps,
+                      source_neutral=plan.source_neutral, target_neutral=plan.target_neutral, deltas=w.deltas)
+        for kind, mats in (("p", plan.prediction), ("u", plan.update)):
+            for j, m in enumerate(mats):
+                m = m.tocsr()
+                arrays.update({f"{kind}{j}_data": m.data, f"{kind}{j}_indices": m.indices,
+                               f"{kind}{j}_indptr": m.indptr, f"{kind}{j}_shape": np.array(m.shape)})
+        path = out / f"plan-{name}.npz"
+        np.savez_compressed(path, **arrays)
+        paths.append(path)
+    return paths
+
+
+class Plan:
+    """A saved plan: the arguments of :class:`WarpRetargetPipeline` and the frame blends."""
+
+    def __init__(self, path: Path):
+        import scipy.sparse as sp
+
+        z = np.load(path)
+        self.name = path.stem.removeprefix("plan-")
+        n = int(z["levels"])
+
+        def csr(k, j):
+            return sp.csr_matrix((z[f"{k}{j}_data"], z[f"{k}{j}_indices"], z[f"{k}{j}_indptr"]),
+                                 shape=tuple(z[f"{k}{j}_shape"]))
+
+        self.prediction = [csr("p", j) for j in range(n)]
+        self.update = [csr("u", j) for j in range(n)]
+        self.maps, self.identity_from = z["maps"], int(z["identity_from"])
+        self.source_neutral, self.target_neutral = z["source_neutral"], z["target_neutral"]
+        self.deltas = z["deltas"].astype(np.float32)
+        self.vertices = self.source_neutral.shape[0]
+
+    def pipeline(self, device, **kw):
+        from warpwave.warp_backend import WarpRetargetPipeline
+
+        return WarpRetargetPipeline(self.prediction, self.update, self.maps, self.source_neutral,
+                                    self.target_neutral, device=device, details_identity_from=self.identity_from,
+                                    **kw)
+
+    def frames(self, count: int, start: int = 0) -> np.ndarray:
+        """(count, Vn, 3) float32 frames, as :meth:`bench.workloads.Workload.frames`."""
+        f = np.arange(start, start + count, dtype=np.float64)[:, None]
+        k = len(self.deltas)
+        w = (0.5 * (1.0 - np.cos(2 * np.pi * f / _PERIODS[:k] + _PHASES[:k]))).astype(np.float32)
+        x = (w @ self.deltas.reshape(k, -1)).reshape(count, self.vertices, 3)
+        x += self.source_neutral.astype(np.float32)
+        return x
+
+    def reference(self, frames: np.ndarray) -> np.ndarray:
+        """The float64 retarget (the oracle of tests/test_warp_backend.py) of a few frames."""
+        s = [self.prediction[0].shape[1]]
+        for m in self.prediction:
+            s.append(s[-1] + m.shape[0])
+
+        def apply(M, Y):
+            F, V, _ = Y.shape
+            return (M @ Y.transpose(1, 0, 2).reshape(V, -1)).reshape(M.shape[0], F, 3).transpose(1, 0, 2)
+
+        Y = frames.astype(np.float64) - self.source_neutral
+        for j in reversed(range(len(self.prediction))):
+            d = Y[:, s[j]:s[j + 1]] - apply(self.prediction[j], Y[:, :s[j]])
+            Y[:, s[j]:s[j + 1]] = d
+            Y[:, :s[j]] += apply(self.update[j], d)
+        Y = np.einsum("vab,fvb->fva", self.maps, Y)
+        for j in range(len(self.prediction)):
+            d = Y[:, s[j]:s[j + 1]].copy()
+            Y[:, :s[j]] -= apply(self.update[j], d)
+            Y[:, s[j]:s[j + 1]] = apply(self.prediction[j], Y[:, :s[j]]) + d
+        return Y + self.target_neutral
+
+
+# -------------------------------------------------------------------------------------------------
+# timing
+
+
+def _row(plan, path, device, frames, m, bandwidth):
+    floor_bytes = frames * plan.vertices * 24
+    r = dict(workload=plan.name, vertices=plan.vertices, path=path, device=device, frames=frames, status="ok", **m,
+             frames_per_s=frames / m["median_s"], us_per_frame=1e6 * m["median_s"] / frames, floor_bytes=floor_bytes)
+    if bandwidth:
+        r["floor_s"] = floor_bytes / bandwidth
+        r["fraction_of_floor"] = r["floor_s"] / m["median_s"]
+    return r
+
+
+def copy_bandwidth(device, nbytes=1 << 30) -> float:
+    import warp as wp
+
+    a = wp.zeros(nbytes // 4, dtype=wp.float32, device=device)
+    b = wp.zeros_like(a)
+    m = measure(lambda: wp.copy(b, a), sync=lambda: wp.synchronize_device(device), min_repeats=10, max_repeats=20)
+    return 2 * nbytes / m["median_s"]
+
+
+def variants(device) -> list[dict]:
+    if wp_device(device).is_cpu:
+        return [dict(frames_per_block=f) for f in (1, 2, 4)]
+    return [dict(frames_per_block=f, block_dim=b) for f, b in
+            ((1, 128), (1, 256), (1, 512), (2, 256), (2, 512), (3, 256), (3, 512))]
+
+
+def wp_device(device):
+    import warp as wp
+
+    return wp.get_device(device)
+
+
+def run(plans: list[Plan], device: str, frames: int, host_frames: int, log=print) -> dict:
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    dev = wp_device(device)
+    sync = (lambda: wp.synchronize_device(device))
+    res = dict(batch=[], preview=[], agreement=[], not_available=[], meta=dict(
+        date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        command="python -m bench.fused " + " ".join(sys.argv[1:]), platform=platform.platform(),
+        gpu=dev.name if dev.is_cuda else None, device=str(dev),
+        versions=dict(python=platform.python_version(), numpy=np.__version__, warp=wp.__version__)))
+    bw = copy_bandwidth(device) if dev.is_cuda else None
+    res["meta"]["copy_bandwidth_Bps"] = bw
+    log(f"copy bandwidth {bw / 1e9:.0f} GB/s" if bw else "cpu device")
+
+    for plan in plans:
+        t = time.perf_counter()
+        multi = plan.pipeline(device, kernel="multi")
+        auto = plan.pipeline(device)
+        log(f"{plan.name}: {plan.vertices} vertices, auto -> {auto.fused} ({time.perf_counter() - t:.1f} s)")
+        res["meta"][f"{plan.name}_auto"] = repr(auto.fused)
+        # agreement on the first frames
+        few = plan.frames(16)
+        ref = plan.reference(few)
+        bound = 1e-5 * float(np.abs(few - plan.source_neutral).max()) + 4 * float(np.finfo(np.float32).eps) * (
+            float(np.abs(plan.source_neutral).max()) + float(np.abs(plan.target_neutral).max()))
+        got_multi = multi.retarget(few)
+        res["agreement"].append(dict(workload=plan.name, path="multi", max_err=float(np.abs(got_multi - ref).max()),
+                                     bound=bound))
+        pipes = [("multi", {}, multi)]
+        if auto.fused is not None:
+            for kw in variants(device):
+                p = plan.pipeline(device, kernel="fused", **kw)
+                got = p.retarget(few)
+                res["agreement"].append(dict(workload=plan.name, path=repr(p.fused),
+                                             max_err=float(np.abs(got - ref).max()), bound=bound,
+                                             max_vs_multi=float(np.abs(got - got_multi).max())))
+                pipes.append((repr(p.fused), kw, p))
+        for a in res["agreement"]:
+            if a["workload"] == plan.name:
+                log(f"  agree {a['path']}: {a['max_err']:.2e} (bound {a['bound']:.2e})")
+
+        # batch, device-resident
+        nb = frames if plan.name == "paper" else max(1, frames // 10)
+        base = plan.frames(min(nb, 10000))
+        xd = wp.empty((nb, plan.vertices), dtype=wp.vec3, device=device)
+        for a in range(0, nb, len(base)):
+            b = min(nb, a + len(base))
+            wp.copy(xd[a:b], wp.array(base[:b - a], dtype=wp.vec3, device=device))
+        yd = wp.empty_like(xd)
+        for name, kw, p in pipes:
+            for F in sorted({nb, min(nb, 10000), min(nb, 1000)}, reverse=True):
+                src, dst = xd[:F], yd[:F]
+                m = measure(lambda: p._enqueue(src, dst, None), sync=sync, budget_s=0.5, min_repeats=3,
+                            max_repeats=20)
+                r = _row(plan, f"warp {dev.alias} batch, device in/out, {name}", str(dev), F, m, bw)
+                res["batch"].append(r)
+                log(f"  batch {name} F={F}: {1e3 * m['median_s']:.2f} ms, {r['frames_per_s']:.0f} frames/s"
+                    + (f", {100 * r['fraction_of_floor']:.1f}% of floor" if bw else ""))
+
+        # preview, one frame
+        one = plan.frames(1, start=7)[0]
+        prev = [("multi", multi)]
+        if auto.fused is not None and dev.is_cuda:
+            for bd in (256, 512, 1024):
+                prev.append((f"fused bd={bd}", plan.pipeline(device, kernel="fused", frames_per_block=1, block_dim=bd)))
+        for name, p in prev:
+            m = measure(lambda: p.preview(one), budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=3)
+            res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
+                                       path=f"warp preview, numpy in/out, {name}", **m, median_us=1e6 * m["median_s"],
+                                       p90_us=1e6 * m["p90_s"], equal_to_batch=bool(np.array_equal(
+                                           p.preview(one), p.retarget(one)))))
+            log(f"  preview host {name}: {1e6 * m['median_s']:.1f} us")
+            if dev.is_cuda:
+                od = wp.array(one, dtype=wp.vec3, device=device)
+                m = measure(lambda: p.preview(od), sync=sync, budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=3)
+                res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
+                                           path=f"warp preview, device in/out, {name}", **m,
+                                           median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"]))
+                log(f"  preview device {name}: {1e6 * m['median_s']:.1f} us")
+        del xd, yd
+
+        # host data
+        if dev.is_cuda:
+            hf = host_frames if plan.name == "paper" else max(1, host_frames // 10)
+            x = np.concatenate([base] * (-(-hf // len(base))))[:hf]
+            out = np.empty_like(x)
+            pin_in, pin_out = auto.pinned_frames(hf), auto.pinned_frames(hf)
+            pin_in.numpy()[...] = x
+            pin_out.numpy()[...] = 0.0
+            dbuf = wp.empty((hf, plan.vertices), dtype=wp.vec3, device=device)
+            h2d = measure(lambda: wp.copy(dbuf, pin_in), sync=sync, min_repeats=3, max_repeats=5, budget_s=0.1)
+            d2h = measure(lambda: wp.copy(pin_out, dbuf), sync=sync, min_repeats=3, max_repeats=5, budget_s=0.1)
+            del dbuf
+            for path, m in (("copy host->device, pinned, alone", h2d), ("copy device->host, pinned, alone", d2h)):
+                res["batch"].append(_row(plan, path, str(dev), hf, m, None))
+            copies = h2d["median_s"] + d2h["median_s"]
+            res["batch"].append(dict(workload=plan.name, path="pinned H2D + D2H copies alone (sum)", device=str(dev),
+                                     frames=hf, frames_per_s=hf / copies))
+            log(f"  pinned copies alone: {hf / copies:.0f} frames/s")
+            cases = [("numpy in/out, new output", lambda p: p.retarget(x)),
+                     ("numpy in/out, out=", lambda p: p.retarget(x, out=out)),
+                     ("pinned in/out (warp cpu arrays), out=", lambda p: p.retarget(pin_in, out=pin_out))]
+            for pname, p in (("multi", multi), (repr(auto.fused), auto)):
+                for cname, fn in cases:
+                    m = measure(lambda: fn(p), min_repeats=2, max_repeats=3, budget_s=0.1)
+                    r = _row(plan, f"warp {dev.alias} batch, {cname}, {pname}", str(dev), hf, m, bw)
+                    r["of_pinned_copies"] = r["frames_per_s"] / (hf / copies)
+                    res["batch"].append(r)
+                    log(f"  host {cname} {pname}: {r['frames_per_s']:.0f} frames/s "
+                        f"({100 * r['of_pinned_copies']:.0f}% of the pinned copies' rate)")
+            check = auto.retarget(x[:64])
+            res["agreement"].append(dict(workload=plan.name, path="pinned in/out and numpy out= equal numpy in/out",
+                                         equal=bool(np.array_equal(pin_out.numpy()[:64], check)
+                                                    and np.array_equal(out[:64], check))))
+            del pin_in, pin_out, out, x
+    return res
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench.fused")
+    p.add_argument("--export", type=Path, help="write plan-*.npz into this folder and stop")
+    p.add_argument("--plans", type=Path, help="folder with plan-*.npz")
+    p.add_argument("--only", nargs="*", default=["paper", "production"])
+    p.add_argument("--device", default="cuda")
+    p.add_argument("--frames", type=int, default=100000)
+    p.add_argument("--host-frames", type=int, default=50000)
+    p.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "out")
+    a = p.parse_args(argv)
+    from bench.suite import _kernels_shim
+    _kernels_shim()
+    if a.export:
+        for path in export(a.export):
+            print(path, f"{path.stat().st_size / 1e6:.1f} MB")
+        return 0
+    plans = [Plan(a.plans / f"plan-{n}.npz") for n in a.only]
+    t = time.perf_counter()
+    res = run(plans, a.device, a.frames, a.host_frames)
+    res["meta"]["total_s"] = time.perf_counter() - t
+    a.out.mkdir(parents=True, exist_ok=True)
+    path = a.out / f"fused-{res['meta']['device'].replace(':', '')}.json"
+    path.write_text(json.dumps(res, indent=1))
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
