@@ -156,7 +156,7 @@ def variants(device) -> list[dict]:
     if wp_device(device).is_cpu:
         return [dict(frames_per_block=f) for f in (1, 2, 4)]
     return [dict(frames_per_block=f, block_dim=b) for f, b in
-            ((1, 128), (1, 256), (1, 512), (2, 256), (2, 512), (3, 256), (3, 512))]
+            ((1, 128), (1, 256), (1, 512), (1, 1024), (2, 256), (2, 512), (3, 256), (3, 512))]
 
 
 def wp_device(device):
@@ -165,18 +165,42 @@ def wp_device(device):
     return wp.get_device(device)
 
 
-def run(plans: list[Plan], device: str, frames: int, host_frames: int, log=print) -> dict:
+def run(plans: list[Plan], device: str, frames: int, host_frames: int, log=print, save=None) -> dict:
+    """Every section for every plan; ``save(res)`` after each (a later failure keeps earlier rows)."""
+    import traceback
+
+    res = None
+
+    def section(fn, name):
+        try:
+            fn()
+        except Exception as exc:             # keep the run going: record why this section stopped
+            res["not_available"].append(dict(section=name, reason=f"{type(exc).__name__}: {exc}",
+                                              traceback=traceback.format_exc()[-2000:]))
+            log(f"  {name} failed: {type(exc).__name__}: {exc}")
+        if save:
+            save(res)
+
+    def init(r):
+        nonlocal res
+        res = r
+        return r
+
+    return _run(plans, device, frames, host_frames, log, section, init)
+
+
+def _run(plans, device, frames, host_frames, log, section, init) -> dict:
     import warp as wp
 
     wp.config.quiet = True
     wp.init()
     dev = wp_device(device)
     sync = (lambda: wp.synchronize_device(device))
-    res = dict(batch=[], preview=[], agreement=[], not_available=[], meta=dict(
+    res = init(dict(batch=[], preview=[], agreement=[], not_available=[], meta=dict(
         date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         command="python -m bench.fused " + " ".join(sys.argv[1:]), platform=platform.platform(),
         gpu=dev.name if dev.is_cuda else None, device=str(dev),
-        versions=dict(python=platform.python_version(), numpy=np.__version__, warp=wp.__version__)))
+        versions=dict(python=platform.python_version(), numpy=np.__version__, warp=wp.__version__))))
     bw = copy_bandwidth(device) if dev.is_cuda else None
     res["meta"]["copy_bandwidth_Bps"] = bw
     log(f"copy bandwidth {bw / 1e9:.0f} GB/s" if bw else "cpu device")
@@ -208,80 +232,90 @@ def run(plans: list[Plan], device: str, frames: int, host_frames: int, log=print
             if a["workload"] == plan.name:
                 log(f"  agree {a['path']}: {a['max_err']:.2e} (bound {a['bound']:.2e})")
 
-        # batch, device-resident
-        nb = frames if plan.name == "paper" else max(1, frames // 10)
-        base = plan.frames(min(nb, 10000))
-        xd = wp.empty((nb, plan.vertices), dtype=wp.vec3, device=device)
-        for a in range(0, nb, len(base)):
-            b = min(nb, a + len(base))
-            wp.copy(xd[a:b], wp.array(base[:b - a], dtype=wp.vec3, device=device))
-        yd = wp.empty_like(xd)
-        for name, kw, p in pipes:
-            for F in sorted({nb, min(nb, 10000), min(nb, 1000)}, reverse=True):
-                src, dst = xd[:F], yd[:F]
-                m = measure(lambda: p._enqueue(src, dst, None), sync=sync, budget_s=0.5, min_repeats=3,
-                            max_repeats=20)
-                r = _row(plan, f"warp {dev.alias} batch, device in/out, {name}", str(dev), F, m, bw)
-                res["batch"].append(r)
-                log(f"  batch {name} F={F}: {1e3 * m['median_s']:.2f} ms, {r['frames_per_s']:.0f} frames/s"
-                    + (f", {100 * r['fraction_of_floor']:.1f}% of floor" if bw else ""))
+        ctx = {}
 
-        # preview, one frame
-        one = plan.frames(1, start=7)[0]
-        prev = [("multi", multi)]
-        if auto.fused is not None and dev.is_cuda:
-            for bd in (256, 512, 1024):
-                prev.append((f"fused bd={bd}", plan.pipeline(device, kernel="fused", frames_per_block=1, block_dim=bd)))
-        for name, p in prev:
-            m = measure(lambda: p.preview(one), budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=3)
-            res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
-                                       path=f"warp preview, numpy in/out, {name}", **m, median_us=1e6 * m["median_s"],
-                                       p90_us=1e6 * m["p90_s"], equal_to_batch=bool(np.array_equal(
-                                           p.preview(one), p.retarget(one)))))
-            log(f"  preview host {name}: {1e6 * m['median_s']:.1f} us")
-            if dev.is_cuda:
-                od = wp.array(one, dtype=wp.vec3, device=device)
-                m = measure(lambda: p.preview(od), sync=sync, budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=3)
-                res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
-                                           path=f"warp preview, device in/out, {name}", **m,
-                                           median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"]))
-                log(f"  preview device {name}: {1e6 * m['median_s']:.1f} us")
-        del xd, yd
-
-        # host data
-        if dev.is_cuda:
-            hf = host_frames if plan.name == "paper" else max(1, host_frames // 10)
-            x = np.concatenate([base] * (-(-hf // len(base))))[:hf]
-            out = np.empty_like(x)
-            pin_in, pin_out = auto.pinned_frames(hf), auto.pinned_frames(hf)
-            pin_in.numpy()[...] = x
-            pin_out.numpy()[...] = 0.0
-            dbuf = wp.empty((hf, plan.vertices), dtype=wp.vec3, device=device)
-            h2d = measure(lambda: wp.copy(dbuf, pin_in), sync=sync, min_repeats=3, max_repeats=5, budget_s=0.1)
-            d2h = measure(lambda: wp.copy(pin_out, dbuf), sync=sync, min_repeats=3, max_repeats=5, budget_s=0.1)
-            del dbuf
-            for path, m in (("copy host->device, pinned, alone", h2d), ("copy device->host, pinned, alone", d2h)):
-                res["batch"].append(_row(plan, path, str(dev), hf, m, None))
-            copies = h2d["median_s"] + d2h["median_s"]
-            res["batch"].append(dict(workload=plan.name, path="pinned H2D + D2H copies alone (sum)", device=str(dev),
-                                     frames=hf, frames_per_s=hf / copies))
-            log(f"  pinned copies alone: {hf / copies:.0f} frames/s")
-            cases = [("numpy in/out, new output", lambda p: p.retarget(x)),
-                     ("numpy in/out, out=", lambda p: p.retarget(x, out=out)),
-                     ("pinned in/out (warp cpu arrays), out=", lambda p: p.retarget(pin_in, out=pin_out))]
-            for pname, p in (("multi", multi), (repr(auto.fused), auto)):
-                for cname, fn in cases:
-                    m = measure(lambda: fn(p), min_repeats=2, max_repeats=3, budget_s=0.1)
-                    r = _row(plan, f"warp {dev.alias} batch, {cname}, {pname}", str(dev), hf, m, bw)
-                    r["of_pinned_copies"] = r["frames_per_s"] / (hf / copies)
+        def batch():
+            # batch, device-resident
+            nb = frames if plan.name == "paper" else max(1, frames // 10)
+            base = ctx["base"] = plan.frames(min(nb, 10000))
+            xd = wp.empty((nb, plan.vertices), dtype=wp.vec3, device=device)
+            for a in range(0, nb, len(base)):
+                b = min(nb, a + len(base))
+                wp.copy(xd[a:b], wp.array(base[:b - a], dtype=wp.vec3, device=device))
+            yd = wp.empty_like(xd)
+            for name, kw, p in pipes:
+                for F in sorted({nb, min(nb, 10000), min(nb, 1000)}, reverse=True):
+                    src, dst = xd[:F], yd[:F]
+                    m = measure(lambda: p._enqueue(src, dst, None), sync=sync, budget_s=0.5, min_repeats=3,
+                                max_repeats=20)
+                    r = _row(plan, f"warp {dev.alias} batch, device in/out, {name}", str(dev), F, m, bw)
                     res["batch"].append(r)
-                    log(f"  host {cname} {pname}: {r['frames_per_s']:.0f} frames/s "
-                        f"({100 * r['of_pinned_copies']:.0f}% of the pinned copies' rate)")
-            check = auto.retarget(x[:64])
-            res["agreement"].append(dict(workload=plan.name, path="pinned in/out and numpy out= equal numpy in/out",
-                                         equal=bool(np.array_equal(pin_out.numpy()[:64], check)
-                                                    and np.array_equal(out[:64], check))))
-            del pin_in, pin_out, out, x
+                    log(f"  batch {name} F={F}: {1e3 * m['median_s']:.2f} ms, {r['frames_per_s']:.0f} frames/s"
+                        + (f", {100 * r['fraction_of_floor']:.1f}% of floor" if bw else ""))
+
+        def preview():
+            # preview, one frame
+            one = plan.frames(1, start=7)[0]
+            prev = [("multi", multi), (f"auto {auto.fused}", auto)]
+            if auto.fused is not None and dev.is_cuda:
+                for bd in (256, 512, 1024):
+                    prev.append((f"fused bd={bd}", plan.pipeline(device, kernel="fused", frames_per_block=1,
+                                                                 block_dim=bd)))
+            for name, p in prev:
+                m = measure(lambda: p.preview(one), budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=3)
+                res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
+                                           path=f"warp preview, numpy in/out, {name}", **m, median_us=1e6 * m["median_s"],
+                                           p90_us=1e6 * m["p90_s"], equal_to_batch=bool(np.array_equal(
+                                               p.preview(one), p.retarget(one)))))
+                log(f"  preview host {name}: {1e6 * m['median_s']:.1f} us")
+                if dev.is_cuda:
+                    od = wp.array(one, dtype=wp.vec3, device=device)
+                    m = measure(lambda: p.preview(od), sync=sync, budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=3)
+                    res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
+                                               path=f"warp preview, device in/out, {name}", **m,
+                                               median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"]))
+                    log(f"  preview device {name}: {1e6 * m['median_s']:.1f} us")
+
+        def host():
+            # host data
+            if dev.is_cuda:
+                hf = host_frames if plan.name == "paper" else max(1, host_frames // 10)
+                base = ctx["base"]
+                x = np.concatenate([base] * (-(-hf // len(base))))[:hf]
+                out = np.empty_like(x)
+                pin_in, pin_out = auto.pinned_frames(hf), auto.pinned_frames(hf)
+                pin_in.numpy()[...] = x
+                pin_out.numpy()[...] = 0.0
+                dbuf = wp.empty((hf, plan.vertices), dtype=wp.vec3, device=device)
+                h2d = measure(lambda: wp.copy(dbuf, pin_in), sync=sync, min_repeats=3, max_repeats=5, budget_s=0.1)
+                d2h = measure(lambda: wp.copy(pin_out, dbuf), sync=sync, min_repeats=3, max_repeats=5, budget_s=0.1)
+                del dbuf
+                for path, m in (("copy host->device, pinned, alone", h2d), ("copy device->host, pinned, alone", d2h)):
+                    res["batch"].append(_row(plan, path, str(dev), hf, m, None))
+                copies = h2d["median_s"] + d2h["median_s"]
+                res["batch"].append(dict(workload=plan.name, path="pinned H2D + D2H copies alone (sum)", device=str(dev),
+                                         frames=hf, frames_per_s=hf / copies))
+                log(f"  pinned copies alone: {hf / copies:.0f} frames/s")
+                cases = [("numpy in/out, new output", lambda p: p.retarget(x)),
+                         ("numpy in/out, out=", lambda p: p.retarget(x, out=out)),
+                         ("pinned in/out (warp cpu arrays), out=", lambda p: p.retarget(pin_in, out=pin_out))]
+                for pname, p in (("multi", multi), (repr(auto.fused), auto)):
+                    for cname, fn in cases:
+                        m = measure(lambda: fn(p), min_repeats=2, max_repeats=3, budget_s=0.1)
+                        r = _row(plan, f"warp {dev.alias} batch, {cname}, {pname}", str(dev), hf, m, bw)
+                        r["of_pinned_copies"] = r["frames_per_s"] / (hf / copies)
+                        res["batch"].append(r)
+                        log(f"  host {cname} {pname}: {r['frames_per_s']:.0f} frames/s "
+                            f"({100 * r['of_pinned_copies']:.0f}% of the pinned copies' rate)")
+                check = auto.retarget(x[:64])
+                res["agreement"].append(dict(workload=plan.name, path="pinned in/out and numpy out= equal numpy in/out",
+                                             equal=bool(np.array_equal(pin_out.numpy()[:64], check)
+                                                        and np.array_equal(out[:64], check))))
+                del pin_in, pin_out, out, x
+
+        section(batch, f"{plan.name} batch")
+        section(preview, f"{plan.name} preview")
+        section(host, f"{plan.name} host data")
     return res
 
 
@@ -303,12 +337,15 @@ def main(argv=None) -> int:
         return 0
     plans = [Plan(a.plans / f"plan-{n}.npz") for n in a.only]
     t = time.perf_counter()
-    res = run(plans, a.device, a.frames, a.host_frames)
-    res["meta"]["total_s"] = time.perf_counter() - t
     a.out.mkdir(parents=True, exist_ok=True)
-    path = a.out / f"fused-{res['meta']['device'].replace(':', '')}.json"
-    path.write_text(json.dumps(res, indent=1))
-    print(path)
+
+    def save(res):
+        res["meta"]["total_s"] = time.perf_counter() - t
+        path = a.out / f"fused-{res['meta']['device'].replace(':', '')}.json"
+        path.write_text(json.dumps(res, indent=1))
+        return path
+
+    print(save(run(plans, a.device, a.frames, a.host_frames, save=save)))
     return 0
 
 

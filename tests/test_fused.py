@@ -43,9 +43,10 @@ def test_fused_kernel_equals_oracle(tables, device, local):  # noqa: F811
         out = p.retarget(S)                      # 9 frames: a partial last block for fpb = 2, 4
         assert out.shape == S.shape and out.dtype == np.float32
         assert_close(out, ref, bound, "retarget fused")
-        # one frame alone, the preview, and in place on the device agree with the batch bit for bit
+        # one frame alone and in place on the device agree with the batch bit for bit; the preview
+        # (on CUDA one frame per block and its own block size: another compiled kernel) to rounding
         assert np.array_equal(p.retarget(S[5]), out[5])
-        assert np.array_equal(p.preview(S[5]), out[5])
+        assert_close(p.preview(S[5]), ref[5], bound, "preview fused")
         x = wp.array(S.astype(np.float32), dtype=wp.vec3, device=device)
         p._enqueue(x, x, None)                   # src and dst may be the same array
         assert np.array_equal(x.numpy(), out)

@@ -13,8 +13,12 @@ number of frames:
 Arrays in and out (positions are ``(V, 3)`` single frames or ``(F, V, 3)`` batches):
 
 - NumPy (or anything ``np.asarray`` takes): copied to the device once per chunk of frames, NumPy
-  float32 comes back. On the ``cpu`` device a C-contiguous float32 input is read in place and the
-  kernels write straight into the returned array (no copies at all).
+  float32 comes back, or goes into ``out=`` (:meth:`WarpRetargetPipeline.retarget`). On the ``cpu``
+  device a C-contiguous float32 input is read in place and the kernels write straight into the
+  returned array (no copies at all).
+- Host ``warp.array`` (``device="cpu"``) given to a CUDA pipeline: host data like NumPy; when it is
+  pinned (``pinned=True``, e.g. :meth:`WarpRetargetPipeline.pinned_frames`) it is read, and a pinned
+  ``out=`` written, by DMA with no staging copy.
 - ``warp.array`` on the pipeline's device: ``vec3`` arrays of shape (F, V) / (V,) or float arrays of
   shape (F, V, 3) / (V, 3); the result is a new warp array of the same style on the same device,
   computed asynchronously on the device's current stream (no host synchronisation).
@@ -33,7 +37,9 @@ gives non-finite output values in the same frame only (frames never mix).
 
 Memory. Device-resident inputs are processed in place into the output (no work buffer). NumPy inputs
 on a GPU go through one pinned host and one device buffer of at most ``max_chunk_bytes`` (default
-256 MiB) each way, double-buffered, so the device memory used is bounded for any frame count.
+256 MiB) each way, double-buffered, so the device memory used is bounded for any frame count; the
+copy in, the kernels and the copy out run on three streams, so one chunk's copies overlap another's
+compute, and the host-side copies into and out of the pinned buffers are split over up to 8 threads.
 Launches are also split in chunks of at most ``2**31 - 1`` threads.
 
 CPU threads. Warp runs a ``cpu`` launch on one core, but the launch releases the GIL, so
@@ -663,7 +669,9 @@ class WarpSubdivision(_Runner):
 KERNEL_CHOICES = ("auto", "fused", "multi")
 # Block shapes of the fused kernel (frames per block, threads per block) per device kind. cpu: one lane
 # per block (Warp's CPU tile semantics), four frames for independent accumulators.
-_FUSED_DEFAULTS = {"cpu": (4, 1), "cuda": (2, 256)}
+_FUSED_DEFAULTS = {"cpu": (4, 1), "cuda": (1, 256)}
+# Threads of the one block that runs a preview frame on CUDA.
+_PREVIEW_BLOCK_DIM = 1024
 
 
 class _FusedChoice:
@@ -719,9 +727,16 @@ class WarpRetargetPipeline(_Runner):
         are not applied (``RetargetPlan.identity_from``: V_0 for global details, V_n for local).
         None: V_0 if ``coefficient_maps`` has V_0 rows, else V_n (all maps applied).
     device, cpu_threads, max_chunk_bytes, device_chunk_frames : as :class:`WarpWavelets`.
-
-    Launches per batch chunk for n levels: 2n analysis + 2n synthesis - 1 (the level-0 analysis and
-    synthesis updates are one kernel), fewer with lazy lifting (idle update stages are skipped).
+    kernel : "auto" (default) | "fused" | "multi". "fused": one launch per chunk
+        (:mod:`warpwave.kernels.fused`, a block of frames per thread block, held in shared memory on
+        CUDA); "multi": the multi-launch kernels (:mod:`warpwave.kernels.lifting`): 2n analysis + 2n
+        synthesis - 1 launches for n levels, fewer with lazy lifting. "auto" takes the fused kernel on
+        cpu and on CUDA where a frame block fits the device's shared memory per block (on an H100 up
+        to 19,200 vertices for one frame per block), else the multi-launch kernels; :attr:`fused` says
+        which (None: multi-launch).
+    frames_per_block, block_dim : the fused kernel's frames per block (1-4) and threads per block
+        (CUDA); default: 4 frames, one lane on cpu; 1 frame, 256 threads on CUDA. A preview frame on
+        CUDA runs in one block of :data:`_PREVIEW_BLOCK_DIM` threads.
     """
 
     def __init__(self, prediction, update, coefficient_maps, source_neutral, target_neutral, device=None,
@@ -764,6 +779,8 @@ class WarpRetargetPipeline(_Runner):
                 self._scratch = wp.zeros((self.cpu_threads, vn), dtype=FK.block_type(self.fused.frames_per_block),
                                          device=self.device)
             wp.load_module(self.fused.kernel.module, device=self.device)
+            if self.device.is_cuda:
+                self._preview_fused = _FusedChoice(self.fused.capacity, 1, _PREVIEW_BLOCK_DIM)
 
     @classmethod
     def from_plan(cls, plan, device=None, **kwargs) -> "WarpRetargetPipeline":
@@ -779,12 +796,20 @@ class WarpRetargetPipeline(_Runner):
         else:
             self._enqueue_multi(src, dst, record)
 
-    def _enqueue_fused(self, src, dst, record, slot: int = 0):
+    def _enqueue_preview(self, src, dst, record):
+        """The launches of one preview frame: on CUDA the fused kernel with one frame and
+        :data:`_PREVIEW_BLOCK_DIM` threads in its one block (the whole frame's work in one CTA)."""
+        if self.fused is not None and self.device.is_cuda:
+            self._enqueue_fused(src, dst, record, 0, self._preview_fused)
+        else:
+            self._enqueue(src, dst, record)
+
+    def _enqueue_fused(self, src, dst, record, slot: int = 0, fz: _FusedChoice | None = None):
         """One launch, one block per ``frames_per_block`` frames (:mod:`warpwave.kernels.fused`)."""
         f = src.shape[0]
         if f == 0:
             return
-        fz = self.fused
+        fz = fz or self.fused
         blocks = -(-f // fz.frames_per_block)
         if self.device.is_cpu:
             cmd = wp.launch(fz.kernel, dim=blocks, inputs=[src, dst, self._fused_tables, self._scratch, slot],
@@ -887,7 +912,7 @@ class WarpRetargetPipeline(_Runner):
             d_out = wp.zeros((1, v), dtype=wp.vec3, device=self.device)
             with wp.ScopedDevice(self.device), wp.ScopedCapture(device=self.device) as cap:
                 wp.copy(d_in, h_in)
-                self._enqueue(d_in, d_out, None)
+                self._enqueue_preview(d_in, d_out, None)
                 wp.copy(h_out, d_out)
             p.update(d_in=d_in, d_out=d_out, graph=cap.graph)
         self._preview["host"] = p
@@ -901,7 +926,7 @@ class WarpRetargetPipeline(_Runner):
             d_in = wp.zeros((1, v), dtype=wp.vec3, device=self.device)
             d_out = wp.zeros((1, v), dtype=wp.vec3, device=self.device)
             with wp.ScopedDevice(self.device), wp.ScopedCapture(device=self.device) as cap:
-                self._enqueue(d_in, d_out, None)
+                self._enqueue_preview(d_in, d_out, None)
             p = self._preview["device"] = {"d_in": d_in, "d_out": d_out, "graph": cap.graph}
 
         def run(src, dst):      # src (1, v), dst (1, v) on the device, one frame
