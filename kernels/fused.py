@@ -1,6 +1,6 @@
 """The whole retarget of a block of frames in one launch: the frames live in shared memory.
 
-One thread block (CTA) takes ``FPB`` consecutive frames (one to four) and runs every stage of
+One thread block (CTA) takes ``FPB`` consecutive frames (1, 2, 3, 4 or 8) and runs every stage of
 ``T = T0 + synthesize(M . analyze(S - S0))`` on them without leaving the block: it loads the source
 frames minus the source neutral into a shared-memory tile, runs the 2n analysis and 2n synthesis
 lifting stages there with a block barrier after each round of writes, and stores the tile plus the
@@ -44,7 +44,7 @@ __all__ = ["CAPACITIES", "FRAMES_PER_BLOCK", "FusedTables", "block_type", "retar
 # one-frame blocks fit an H100 SM's 228 KB; 19200 x 12 B = 230 KB is the largest one-frame tile under
 # an H100's 227 KiB per block.
 CAPACITIES = (1024, 2048, 4096, 5632, 8192, 12288, 16384, 19200)
-FRAMES_PER_BLOCK = (1, 2, 3, 4)
+FRAMES_PER_BLOCK = (1, 2, 3, 4, 8)
 _VERTEX_BYTES = 12
 
 

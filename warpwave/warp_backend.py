@@ -669,7 +669,7 @@ class WarpSubdivision(_Runner):
 KERNEL_CHOICES = ("auto", "fused", "multi")
 # Block shapes of the fused kernel (frames per block, threads per block) per device kind. cpu: one lane
 # per block (Warp's CPU tile semantics), four frames for independent accumulators.
-_FUSED_DEFAULTS = {"cpu": (4, 1), "cuda": (1, 256)}
+_FUSED_DEFAULTS = {"cpu": (8, 1), "cuda": (1, 256)}
 # Threads of the one block that runs a preview frame on CUDA.
 _PREVIEW_BLOCK_DIM = 1024
 
@@ -734,9 +734,9 @@ class WarpRetargetPipeline(_Runner):
         cpu and on CUDA where a frame block fits the device's shared memory per block (on an H100 up
         to 19,200 vertices for one frame per block), else the multi-launch kernels; :attr:`fused` says
         which (None: multi-launch).
-    frames_per_block, block_dim : the fused kernel's frames per block (1-4) and threads per block
-        (CUDA); default: 4 frames, one lane on cpu; 1 frame, 256 threads on CUDA. A preview frame on
-        CUDA runs in one block of :data:`_PREVIEW_BLOCK_DIM` threads.
+    frames_per_block, block_dim : the fused kernel's frames per block (1, 2, 3, 4 or 8) and threads
+        per block (CUDA); default: 8 frames, one lane on cpu; 1 frame, 256 threads on CUDA. A preview
+        frame on CUDA runs in one block of :data:`_PREVIEW_BLOCK_DIM` threads.
     """
 
     def __init__(self, prediction, update, coefficient_maps, source_neutral, target_neutral, device=None,
