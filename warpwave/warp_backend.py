@@ -681,6 +681,7 @@ class _FusedChoice:
     def __init__(self, capacity, frames_per_block: int, block_dim: int):
         self.capacity, self.frames_per_block, self.block_dim = capacity, frames_per_block, block_dim
         self.kernel = FK.retarget_kernel(capacity, frames_per_block)
+        self.scratch = None          # cpu: (worker threads, V_n) rows of the frame-block type
 
     def __repr__(self) -> str:
         return (f"fused(capacity={self.capacity}, frames_per_block={self.frames_per_block}, "
@@ -775,12 +776,12 @@ class WarpRetargetPipeline(_Runner):
         if self.fused is not None:
             self._fused_tables = _fused_tables(self.prediction, self.update, self.sizes, self.maps, self.map_details,
                                                self.source_neutral, self.target_neutral, self.device)
-            if self.device.is_cpu:          # one scratch row per worker thread (concurrent launches)
-                self._scratch = wp.zeros((self.cpu_threads, vn), dtype=FK.block_type(self.fused.frames_per_block),
-                                         device=self.device)
-            wp.load_module(self.fused.kernel.module, device=self.device)
-            if self.device.is_cuda:
-                self._preview_fused = _FusedChoice(self.fused.capacity, 1, _PREVIEW_BLOCK_DIM)
+            # a preview frame: one frame per block (no idle rows); on CUDA all its work in one block
+            self._preview_fused = _FusedChoice(self.fused.capacity, 1, 1 if self.device.is_cpu else _PREVIEW_BLOCK_DIM)
+            for fz, rows in ((self.fused, self.cpu_threads), (self._preview_fused, 1)):
+                if self.device.is_cpu:      # one scratch row per worker thread (concurrent launches)
+                    fz.scratch = wp.zeros((rows, vn), dtype=FK.block_type(fz.frames_per_block), device=self.device)
+                wp.load_module(fz.kernel.module, device=self.device)
 
     @classmethod
     def from_plan(cls, plan, device=None, **kwargs) -> "WarpRetargetPipeline":
@@ -797,9 +798,9 @@ class WarpRetargetPipeline(_Runner):
             self._enqueue_multi(src, dst, record)
 
     def _enqueue_preview(self, src, dst, record):
-        """The launches of one preview frame: on CUDA the fused kernel with one frame and
-        :data:`_PREVIEW_BLOCK_DIM` threads in its one block (the whole frame's work in one CTA)."""
-        if self.fused is not None and self.device.is_cuda:
+        """The launches of one preview frame: the fused kernel with one frame per block (on CUDA with
+        :data:`_PREVIEW_BLOCK_DIM` threads in its one block: the whole frame's work in one CTA)."""
+        if self.fused is not None:
             self._enqueue_fused(src, dst, record, 0, self._preview_fused)
         else:
             self._enqueue(src, dst, record)
@@ -812,7 +813,7 @@ class WarpRetargetPipeline(_Runner):
         fz = fz or self.fused
         blocks = -(-f // fz.frames_per_block)
         if self.device.is_cpu:
-            cmd = wp.launch(fz.kernel, dim=blocks, inputs=[src, dst, self._fused_tables, self._scratch, slot],
+            cmd = wp.launch(fz.kernel, dim=blocks, inputs=[src, dst, self._fused_tables, fz.scratch, slot],
                             device=self.device, record_cmd=record is not None)
         else:
             cmd = wp.launch_tiled(fz.kernel, dim=[blocks], inputs=[src, dst, self._fused_tables],
@@ -906,7 +907,7 @@ class WarpRetargetPipeline(_Runner):
         p = {"h_in_wp": h_in, "h_out_wp": h_out, "h_in": h_in.numpy()[0], "h_out": h_out.numpy()[0]}
         if self.device.is_cpu:
             p["cmds"] = []
-            self._enqueue(h_in, h_out, p["cmds"])
+            self._enqueue_preview(h_in, h_out, p["cmds"])
         else:
             d_in = wp.zeros((1, v), dtype=wp.vec3, device=self.device)
             d_out = wp.zeros((1, v), dtype=wp.vec3, device=self.device)
