@@ -450,6 +450,8 @@ class _Runner:
                     wp.synchronize_event(st["copied_in"])
                 self._host_copy(st["h_in"].numpy()[:c], x[a:b])
                 h_src = st["h_in"]
+            if st["done"] is not None:
+                s_in.wait_event(st["done"])     # this set's d_in is free once its last compute is done
             wp.copy(st["d_in"], h_src, count=c * v_in, stream=s_in)
             st["copied_in"] = s_in.record_event()
             compute.wait_event(st["copied_in"])
@@ -461,7 +463,6 @@ class _Runner:
             else:
                 wp.copy(st["h_out"], st["d_out"], count=c * v_out, stream=s_out)
             st["out_done"] = s_out.record_event()
-            s_in.wait_event(st["done"])         # the next copy into this set's d_in waits for its compute
             st["span"] = (a, b)
         for st in sorted((s for s in sets if s["out_done"] is not None), key=lambda s: s["span"][0]):
             drain(st)
