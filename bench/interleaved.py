@@ -44,6 +44,7 @@ def main(argv=None) -> int:
     X = w.frames(a.frames)
     for f in (ref, fast, multi):
         f.retarget(X[:8])                                          # warm-up: module load, buffers
+    load_start = list(os.getloadavg())
     rounds = []
     for _ in range(a.repeats):
         times = []
@@ -60,7 +61,7 @@ def main(argv=None) -> int:
                             f"--threads {a.threads}",
                  "date": time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime()), "cpu": _cpu_name(),
                  "cpu_count": os.cpu_count(), "git_commit": _git_commit(), "versions": _versions(),
-                 "loadavg_start": list(os.getloadavg())},
+                 "loadavg_start": load_start},
         "workload": {"name": "paper", "vertices": int(w.num_vertices), "frames": a.frames},
         "warp_kernel": repr(fast.fused),
         "scipy_frames_per_s": a.frames / statistics.median(r for r, _ in pairs),
