@@ -46,14 +46,16 @@ _PHASES = np.array([0.0, 1.3, 2.1, 4.0])
 # plans
 
 
-def export(out: Path) -> list[Path]:
-    """Build the two workloads and their plans; write ``plan-<name>.npz``; return the paths."""
+def export(out: Path, only=("paper", "production")) -> list[Path]:
+    """Build the workloads named in ``only`` and their plans; write ``plan-<name>.npz``; return the paths."""
     import warpwave as ww
     from bench.workloads import remeshed_workload
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, levels in (("paper", 3), ("production", 5)):
+        if name not in only:
+            continue
         w, _ = remeshed_workload(name, levels, 90)
         plan = ww.Retargeter(w.hierarchy, w.source_neutral, w.target_neutral).plan
         arrays = dict(levels=levels, identity_from=plan.identity_from, maps=plan.coefficient_maps,
@@ -332,7 +334,7 @@ def main(argv=None) -> int:
     from bench.suite import _kernels_shim
     _kernels_shim()
     if a.export:
-        for path in export(a.export):
+        for path in export(a.export, a.only):
             print(path, f"{path.stat().st_size / 1e6:.1f} MB")
         return 0
     plans = [Plan(a.plans / f"plan-{n}.npz") for n in a.only]
