@@ -158,7 +158,7 @@ def variants(device) -> list[dict]:
     if wp_device(device).is_cpu:
         return [dict(frames_per_block=f) for f in (1, 4, 8)]
     return [dict(frames_per_block=f, block_dim=b) for f, b in
-            ((1, 128), (1, 256), (1, 512), (1, 1024), (2, 256), (2, 512), (3, 256), (3, 512))]
+            ((1, 128), (1, 256), (1, 512), (1, 1024), (2, 256), (3, 256))]
 
 
 def wp_device(device):
