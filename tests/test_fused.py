@@ -109,3 +109,50 @@ def test_out_and_host_warp_arrays(tables, device):  # noqa: F811
     if p.device.is_cuda:                         # device input: the result stays on the device
         with pytest.raises(ValueError, match="out= takes host arrays"):
             p.retarget(wp.array(S.astype(np.float32), dtype=wp.vec3, device=device), out=out)
+
+
+_LANES_SCRIPT = r"""
+import sys
+import numpy as np
+import warp as wp
+wp.config.enable_cpu_blocks = True          # Warp's cpu device then runs block_dim lanes with barriers
+wp.config.quiet = True
+wp.init()
+from warpwave.kernels import fused as FK
+from warpwave.warp_backend import _fused_tables
+d = np.load(sys.argv[1], allow_pickle=True)
+N, A, sizes = list(d["N"]), list(d["A"]), [int(s) for s in d["sizes"]]
+vec = lambda x: wp.array(np.asarray(x, np.float32), dtype=wp.vec3, device="cpu")
+maps = wp.array(d["maps"].astype(np.float32), dtype=wp.mat33, device="cpu")
+tb = _fused_tables(N, A, sizes, maps, 1, vec(d["S0"]), vec(d["T0"]), "cpu")
+src = wp.array(d["S"].astype(np.float32), dtype=wp.vec3, device="cpu")
+dst = wp.zeros_like(src)
+fpb = 2
+wp.launch_tiled(FK.retarget_kernel(1024, fpb), dim=[-(-src.shape[0] // fpb)], inputs=[src, dst, tb], block_dim=32,
+                device="cpu")
+np.save(sys.argv[2], dst.numpy())
+"""
+
+
+def test_tiled_kernel_with_real_lanes_on_cpu(tables, tmp_path):  # noqa: F811
+    """The CUDA form (shared tile, tile_scatter_masked barriers, 32 threads per block, rounds of writes
+    and a partial last frame block) on Warp's cpu device with ``enable_cpu_blocks`` (real lanes and
+    barriers), in a subprocess so that the setting does not change this process's kernels."""
+    import subprocess
+    import sys
+
+    import scipy.sparse as sp
+
+    N, A, s = tables
+    if s[-1] > 1024:
+        pytest.skip("tile capacity")
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(23), True, frames=5)
+    canon = [sp.csr_matrix(m, dtype=np.float64) for m in N], [sp.csr_matrix(m, dtype=np.float64) for m in A]
+    for m in canon[0] + canon[1]:
+        m.sum_duplicates(), m.sort_indices()
+    np.savez(tmp_path / "case.npz", N=np.array(canon[0], dtype=object), A=np.array(canon[1], dtype=object),
+             sizes=np.array(s), maps=maps, S0=S0, T0=T0, S=S)
+    subprocess.run([sys.executable, "-c", _LANES_SCRIPT, str(tmp_path / "case.npz"), str(tmp_path / "out.npy")],
+                   check=True, timeout=600)
+    ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
+    assert_close(np.load(tmp_path / "out.npy"), ref, tol(S - S0, S0, T0), "retarget fused, 32 cpu lanes")
