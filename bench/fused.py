@@ -265,14 +265,15 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                                                                  block_dim=bd)))
             for name, p in prev:
                 m = measure(lambda: p.preview(one), budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=3)
+                same = bool(np.array_equal(p.preview(one), p.retarget(one)))
                 res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
-                                           path=f"warp preview, numpy in/out, {name}", **m, median_us=1e6 * m["median_s"],
-                                           p90_us=1e6 * m["p90_s"], equal_to_batch=bool(np.array_equal(
-                                               p.preview(one), p.retarget(one)))))
+                                           path=f"warp preview, numpy in/out, {name}", **m,
+                                           median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"], equal_to_batch=same))
                 log(f"  preview host {name}: {1e6 * m['median_s']:.1f} us")
                 if dev.is_cuda:
                     od = wp.array(one, dtype=wp.vec3, device=device)
-                    m = measure(lambda: p.preview(od), sync=sync, budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=3)
+                    m = measure(lambda: p.preview(od), sync=sync, budget_s=0.5, min_repeats=200, max_repeats=3000,
+                                warmup=3)
                     res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
                                                path=f"warp preview, device in/out, {name}", **m,
                                                median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"]))
@@ -295,8 +296,8 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                 for path, m in (("copy host->device, pinned, alone", h2d), ("copy device->host, pinned, alone", d2h)):
                     res["batch"].append(_row(plan, path, str(dev), hf, m, None))
                 copies = h2d["median_s"] + d2h["median_s"]
-                res["batch"].append(dict(workload=plan.name, path="pinned H2D + D2H copies alone (sum)", device=str(dev),
-                                         frames=hf, frames_per_s=hf / copies))
+                res["batch"].append(dict(workload=plan.name, path="pinned H2D + D2H copies alone (sum)",
+                                         device=str(dev), frames=hf, frames_per_s=hf / copies))
                 log(f"  pinned copies alone: {hf / copies:.0f} frames/s")
                 cases = [("numpy in/out, new output", lambda p: p.retarget(x)),
                          ("numpy in/out, out=", lambda p: p.retarget(x, out=out)),

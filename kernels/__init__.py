@@ -1,5 +1,8 @@
 """Warp kernels of warpwave (imported as ``warpwave.kernels``). Kernel code only; it imports only ``warp``.
 
-:mod:`warpwave.kernels.lifting` holds every kernel (one Warp module, so one compile per machine and
-device). The bridge that uploads tables and launches them is :mod:`warpwave.warp_backend`.
+:mod:`warpwave.kernels.lifting` holds the multi-launch kernels (one stage of one level per launch; one
+Warp module, so one compile per machine and device). :mod:`warpwave.kernels.fused` holds the fused
+retarget (every stage of a block of frames in one launch; one small Warp module per tile size and
+frames per block, compiled when first launched). The bridge that uploads tables and launches them is
+:mod:`warpwave.warp_backend`.
 """
