@@ -37,7 +37,7 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-__all__ = ["CAPACITIES", "FRAMES_PER_BLOCK", "FusedTables", "block_type", "retarget_kernel", "tile_bytes"]
+__all__ = ["CAPACITIES", "FRAMES_PER_BLOCK", "MAX_BLOCK_DIM", "FusedTables", "block_type", "retarget_kernel", "tile_bytes"]
 
 # Vertices a tile holds; the bridge takes the smallest that fits the mesh (a kernel is compiled only
 # when first launched). 5632 covers the paper scale (5,214 vertices) at 67.6 KB per frame, so three
@@ -45,6 +45,8 @@ __all__ = ["CAPACITIES", "FRAMES_PER_BLOCK", "FusedTables", "block_type", "retar
 # an H100's 227 KiB per block.
 CAPACITIES = (1024, 2048, 4096, 5632, 8192, 12288, 16384, 19200)
 FRAMES_PER_BLOCK = (1, 2, 3, 4, 8)
+# Most threads per block on CUDA, per frames per block (the registers per thread are capped to fit).
+MAX_BLOCK_DIM = {1: 1024, 2: 512, 3: 512, 4: 512, 8: 256}
 _VERTEX_BYTES = 12
 
 
@@ -264,8 +266,9 @@ def _make_tiled(capacity: int, fpb: int, Block, run_block):
         buf = wp.tile_zeros(shape=cap, dtype=Block, storage="shared")
         run_block(buf, src, dst, tb, block, lane, wp.block_dim())
 
+    # Registers capped so that a block of MAX_BLOCK_DIM[fpb] threads always launches (64K per SM).
     return wp.kernel(retarget, name=f"retarget_fused_c{capacity}_f{fpb}", module="unique",
-                     enable_backward=False)
+                     enable_backward=False, cuda_max_registers=min(255, 65536 // MAX_BLOCK_DIM[fpb]))
 
 
 _KERNELS = {f: _make(f, CAPACITIES) for f in FRAMES_PER_BLOCK}

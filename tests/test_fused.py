@@ -77,6 +77,8 @@ def test_auto_choice_on_cuda():
     assert _choose_fused(dev, big, "auto", None, None) is None        # production scale: multi-launch
     with pytest.raises(ValueError, match="does not fit"):
         _choose_fused(dev, big, "fused", None, None)
+    with pytest.raises(ValueError, match="block_dim must be at most 512"):   # registers capped for 512
+        _choose_fused(dev, 100, "fused", 2, 1024)
 
 
 def test_out_and_host_warp_arrays(tables, device):  # noqa: F811

@@ -60,8 +60,12 @@ import numpy as np
 import scipy.sparse as sp
 import warp as wp
 
-from .kernels import fused as FK
 from .kernels import lifting as K
+
+try:        # the fused kernels need Warp's tile API (tile_scatter_masked, block_dim); older Warp: multi
+    from .kernels import fused as FK
+except (AttributeError, TypeError, ImportError):      # pragma: no cover - depends on the Warp version
+    FK = None
 
 __all__ = ["WarpWavelets", "WarpSubdivision", "WarpRetargetPipeline", "resolve_device"]
 
@@ -696,6 +700,10 @@ def _choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim) -> 
     ``kernel="fused"`` raises ValueError where it does not fit; ``"multi"`` returns None."""
     if kernel == "multi":
         return None
+    if FK is None:
+        if kernel == "fused":
+            raise ValueError(f"the fused kernel needs a newer warp-lang (tile API), got {wp.__version__}")
+        return None
     fpb_default, bd_default = _FUSED_DEFAULTS["cpu" if device.is_cpu else "cuda"]
     if frames_per_block is not None and frames_per_block not in FK.FRAMES_PER_BLOCK:
         raise ValueError(f"frames_per_block must be one of {FK.FRAMES_PER_BLOCK}, got {frames_per_block!r}")
@@ -705,11 +713,14 @@ def _choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim) -> 
     if device.is_cpu:
         return _FusedChoice("cpu", frames_per_block or fpb_default, 1)
     limit = int(device.max_shared_memory_per_block)
+    if frames_per_block is not None and bd > FK.MAX_BLOCK_DIM[frames_per_block]:
+        raise ValueError(f"block_dim must be at most {FK.MAX_BLOCK_DIM[frames_per_block]} with "
+                         f"frames_per_block={frames_per_block} on CUDA, got {bd}")
     caps = [c for c in FK.CAPACITIES if c >= vn]
     tries = [frames_per_block] if frames_per_block is not None else list(range(fpb_default, 0, -1))
     for fpb in tries:
         if caps and FK.tile_bytes(caps[0], fpb) <= limit:
-            return _FusedChoice(caps[0], fpb, int(bd))
+            return _FusedChoice(caps[0], fpb, int(min(bd, FK.MAX_BLOCK_DIM[fpb])))
     if kernel == "fused":
         fpb = tries[-1]
         raise ValueError(f"the fused kernel does not fit: {vn} vertices x {fpb} frames x 12 B of shared memory "
