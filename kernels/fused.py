@@ -27,9 +27,15 @@ Tables (:class:`FusedTables`, one struct, all levels concatenated, global vertex
 - ``sizes`` V_0..V_n; ``maps`` (V_n,) mat33, ``map_details`` (0: detail maps are the identity);
   ``s0``, ``t0`` the neutrals.
 
-On the ``cpu`` device a block is one lane (Warp's CPU tile semantics, ``block_dim`` resolves to 1):
-the same code then walks the vertices one after another with the frame block in a cache-resident
-buffer, which is also the fused cpu path.
+``T0`` is added once at the store (the buffer holds the displacement ``E`` throughout, so no target
+residual is needed as in the multi-launch kernels); each vertex of each frame is computed by one
+thread with the same operation order for any block size, so results do not depend on ``block_dim``.
+
+The cpu form (:func:`retarget_kernel` with ``"cpu"``) runs the same stage code (one function,
+:func:`_make`'s ``run_block``) with one lane per block over a scratch row of a global array instead of
+a tile: Warp's cpu tiles keep their storage pointer in one static per module, so two Python threads
+launching the same tile kernel at once (the bridge's ``cpu_threads``) would share it; a scratch row per
+worker thread avoids that. The frame block (8 frames: 500 KB at 5,214 vertices) stays cache-resident.
 """
 from typing import Any
 
@@ -37,7 +43,8 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-__all__ = ["CAPACITIES", "FRAMES_PER_BLOCK", "MAX_BLOCK_DIM", "FusedTables", "block_type", "retarget_kernel", "tile_bytes"]
+__all__ = ["CAPACITIES", "FRAMES_PER_BLOCK", "MAX_BLOCK_DIM", "FusedTables", "block_type", "retarget_kernel",
+           "tile_bytes"]
 
 # Vertices a tile holds; the bridge takes the smallest that fits the mesh (a kernel is compiled only
 # when first launched). 5632 covers the paper scale (5,214 vertices) at 67.6 KB per frame, so three
