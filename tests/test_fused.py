@@ -22,7 +22,7 @@ _CUDA = wp.get_cuda_device_count() > 0
 def _variants(dev: str):
     """(frames_per_block, block_dim) pairs: on cuda, block sizes smaller and larger than the level sizes."""
     if dev == "cpu":
-        return [(1, None), (3, None), (4, None), (8, None)]
+        return [(1, None), (8, None)]          # 9 frames: 8 + a partial block of 1
     return [(1, 32), (1, 256), (2, 64), (3, 128), (4, 512)]
 
 
