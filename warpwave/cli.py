@@ -212,6 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--force", action="store_true", help="replace the PNG if it exists")
     _add_common(v)
     v.set_defaults(func=cmd_render)
+    _add_batch_parser(sub)
     return parser
 
 
@@ -535,6 +536,85 @@ def cmd_render(args) -> int:
     w, h = contact_sheet(args.out, [(v, faces) for v in data], titles, cols=cols, **opts)
     print(f"wrote {args.out} ({w}x{h} pixels, {len(data)} frames)")
     return 0
+
+
+# --- batch ----------------------------------------------------------------------------------------
+def _add_batch_parser(sub) -> None:
+    b = sub.add_parser(
+        "batch", help="retarget many shots onto many targets on a Dask cluster (resumable)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "Retarget every shot of MANIFEST onto every target on Dask (needs the 'batch' extra).\n\n"
+            "MANIFEST is TOML (or JSON) with [source] neutral, [[targets]] name + neutral, [[shots]] files\n"
+            "(a glob or a list) and [output] pattern like \"out/{target}/{shot}.pc2\"; see the README,\n"
+            "section 'Batches on a farm'. The remesh and each target's plan are computed once and shared;\n"
+            "long shots are split over several workers; outputs are written atomically. A rerun skips\n"
+            "outputs that are up to date (a side file O.warpwave.json records what produced O).\n\n"
+            "Exit code: 0 when every job is done or skipped, 1 when any failed (the report and the\n"
+            "summary name the file and frame), 2 for a bad manifest, source or target."))
+    b.add_argument("manifest", metavar="MANIFEST", help="the batch manifest (.toml, or .json)")
+    b.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                   help="workers of the local cluster (default: one per core; one per GPU for device cuda)")
+    b.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="attach to a running Dask scheduler (e.g. tcp://host:8786) instead of a local cluster")
+    b.add_argument("--report", default=None, metavar="FILE",
+                   help="report JSON (default: the manifest's, else batch-report.json beside the outputs)")
+    b.add_argument("--force", action="store_true", help="redo every job, also those that are up to date")
+    b.add_argument("--quiet", action="store_true", help="no progress and no summary, errors only")
+    _add_common(b)
+    b.set_defaults(func=cmd_batch)
+
+
+def _batch_progress(quiet: bool):
+    """(callback, close): a frames bar in a terminal; one line per finished job in a log."""
+    tty = sys.stderr.isatty()
+    state = {"bar": None, "jobs": 0}
+
+    def progress(done, total, job):
+        if quiet:
+            return
+        if tty and total:
+            if state["bar"] is None:
+                state["bar"] = _bar(total, "batch", True)
+            bar = state["bar"]
+            if getattr(bar, "total", total) != total:
+                bar.total = total
+            bar.update(done - getattr(bar, "n", done))
+        if job is not None:
+            state["jobs"] += 1
+            if not tty:
+                what = job.state + (f": {job.reason}" if job.reason else "")
+                print(f"batch: {job.shot} -> {job.target} {what} ({done}/{total} frames)", file=sys.stderr,
+                      flush=True)
+
+    def close():
+        if state["bar"] is not None:
+            state["bar"].close()
+    return progress, close
+
+
+def cmd_batch(args) -> int:
+    if args.workers is not None and args.scheduler is not None:
+        raise CliError(None, "--workers sizes a local cluster; it cannot be combined with --scheduler")
+    try:
+        from .batch import run
+        import distributed  # noqa: F401
+    except ImportError as e:
+        raise CliError(None, f"warpwave batch needs the batch extra: pip install 'warpwave[batch]' ({e})") from e
+    progress, close = _batch_progress(args.quiet)
+    try:
+        with _terminate_as_interrupt():
+            report = run(args.manifest, workers=args.workers, scheduler=args.scheduler, report=args.report,
+                         force=args.force, progress=progress)
+    finally:
+        close()
+    if not args.quiet:
+        n = report.summary()
+        print(f"batch: {n['done']} done, {n['skipped']} skipped, {n['failed']} failed in {report.seconds:.1f} s "
+              f"on {report.workers} workers; report {report.path}")
+        for j in report.failed:
+            print(f"failed: {j.shot} -> {j.target}: {j.reason}")
+    return 0 if report.ok else 1
 
 
 # --- entry point ----------------------------------------------------------------------------------
