@@ -62,7 +62,7 @@ def meshes(tmp_path_factory, ict):
 
 
 def _manifest(root, *, pattern="out/{target}/{shot}.npy", chunk_frames=16, villain="", files='"shots/*"',
-              extra=""):
+              extra="", cache=None):
     text = f'''
 [source]
 neutral = "actor.ply"
@@ -87,6 +87,7 @@ pattern = "{pattern}"
 [options]
 chunk_frames = {chunk_frames}
 io_frames = 8
+cache = "{cache or root.parent / 'shared-cache'}"
 {extra}
 '''
     path = root / "batch.toml"
@@ -96,7 +97,8 @@ io_frames = 8
 
 @pytest.fixture
 def project(tmp_path, meshes, shots):
-    """A project folder: the three meshes, shots a.pc2, b.npy, c.pc2 and a manifest (npy outputs)."""
+    """A project folder: the three meshes, shots a.pc2, b.npy, c.pc2 and a manifest (npy outputs).
+    Its manifests share one plan cache folder (the remesh and the plans are tested once, cold)."""
     for name in ("actor.ply", "hero.ply", "villain.ply"):
         shutil.copy2(meshes / name, tmp_path / name)
     (tmp_path / "shots").mkdir()
@@ -151,7 +153,9 @@ def _mtimes(root) -> dict:
 
 # --- tests ----------------------------------------------------------------------------------------
 def test_outputs_equal_direct_retarget_and_plan_built_once_per_pair(project, client, shots, reference):
-    tasks.clear_cache()              # cold: this run must remesh and plan itself
+    cache = project.parent / "shared-cache"
+    shutil.rmtree(cache, ignore_errors=True)        # no plan cache on disk
+    tasks.clear_cache()                             # and none in the workers: remesh and plan here
     report = batch.run(project / "batch.toml", client=client)
     jobs = [(s, t) for s in "abc" for t in ("hero", "villain")]
     assert _states(report) == {j: "done" for j in jobs}
@@ -169,6 +173,12 @@ def test_outputs_equal_direct_retarget_and_plan_built_once_per_pair(project, cli
     assert {(j["shot"], j["target"], j["frames"]) for j in data["jobs"]} == \
         {(s, t, len(shots[s])) for s, t in jobs}
     assert all(j["seconds"] > 0 and j["times"]["retarget"] > 0 for j in data["jobs"])
+    cached = sorted(p.name.split("-")[0] for p in cache.iterdir())
+    assert cached == ["plan", "plan", "remesh"]
+    # a later batch (here: workers that forgot everything, as a new cluster would) reads them back
+    tasks.clear_cache()
+    assert _states(batch.run(project / "batch.toml", client=client, force=True)) == {j: "done" for j in jobs}
+    assert dict(tasks.BUILDS) == {}
 
 
 def test_split_shot_gives_the_same_file_as_unsplit(project, client, shots):
@@ -193,18 +203,15 @@ def test_rerun_skips_force_redoes_and_a_change_redoes_only_its_jobs(project, cli
 
     st = os.stat(project / "shots" / "b.npy")                                 # a changed input
     os.utime(project / "shots" / "b.npy", ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    os.remove(project / "out" / "hero" / "c.npy")                             # a removed output
     changed = batch.run(project / "batch.toml", client=client)
-    assert {j for j, s in _states(changed).items() if s == "done"} == {("b", "hero"), ("b", "villain")}
+    assert {j for j, s in _states(changed).items() if s == "done"} == {("b", "hero"), ("b", "villain"), ("c", "hero")}
     after = _mtimes(project)
-    assert {p for p in before if after[p] != before[p]} == {"hero/b.npy", "villain/b.npy"}
+    assert {p for p in before if after[p] != before[p]} == {"hero/b.npy", "villain/b.npy", "hero/c.npy"}
 
     _manifest(project, villain='scale = "area"')                              # a changed option
     report = batch.run(project / "batch.toml", client=client)
     assert {j for j, s in _states(report).items() if s == "done"} == {(s, "villain") for s in "abc"}
-
-    os.remove(project / "out" / "hero" / "c.npy")                             # a removed output
-    assert {j for j, s in _states(batch.run(project / "batch.toml", client=client)).items()
-            if s == "done"} == {("c", "hero")}
 
     forced = batch.run(project / "batch.toml", client=client, force=True)
     assert _states(forced) == {j: "done" for j in all_jobs}

@@ -37,12 +37,15 @@ manifest's folder::
     # chunk_frames = 1000             # a longer shot is split into tasks of about this many frames
     # io_frames = 128                 # frames read / retargeted / written at a time inside a task
     # retries = 2                     # Dask retries of a task that raised (a bad input is not retried)
+    # cache = ".warpwave-cache"       # remeshes and plans kept on disk for later batches; false: none
     # scale, details, frames, residual: defaults for every target
 
 How it runs. The remesh of the source (once per levels / base size) and the retargeting plan of each
 (source, target) pair are one Dask task each; every shot task takes the plan's future, so Dask sends
 each plan to a worker once and keeps it there (never recomputed per shot); worker processes also keep
-the last few plans by content key for later batches on the same cluster. A shot of at most
+the last few plans by content key for later batches on the same cluster, and the folder ``cache``
+(default ``.warpwave-cache`` beside the manifest) keeps them on disk for the next ``warpwave batch``
+(a fresh local cluster each time): a rerun after one shot changed does not remesh again. A shot of at most
 ``chunk_frames`` frames is one task that writes its output directly; a longer one is split into
 frame ranges on several workers, each written to its own part file (``.<output>.parts/``, npy in
 the pipeline's precision), and one writer task streams the parts in order into the output. Part files

@@ -26,11 +26,12 @@ _METHOD = {"scale", "details", "frames", "residual"}           # FaceRetargeter 
 _TARGET = {"name", "neutral", "landmarks", "levels", "base_faces"} | _METHOD
 _SHOT = {"files", "targets"}
 _OUTPUT = {"pattern", "report"}
-_OPTIONS = {"backend", "device", "chunk_frames", "io_frames", "retries"} | _METHOD
+_OPTIONS = {"backend", "device", "chunk_frames", "io_frames", "retries", "cache"} | _METHOD
 
 DEFAULT_CHUNK_FRAMES = 1000   # frames per task: a longer shot is split over several workers
 DEFAULT_IO_FRAMES = 128       # frames read, retargeted and written at a time inside one task
 DEFAULT_RETRIES = 2           # Dask retries of a task that raised (not of a bad input: that fails at once)
+DEFAULT_CACHE = ".warpwave-cache"   # remeshes and plans kept for later batches, beside the manifest
 
 
 class ManifestError(ValueError):
@@ -83,6 +84,7 @@ class Manifest:
     chunk_frames: int
     io_frames: int
     retries: int
+    cache: str | None = None
 
     def output_path(self, shot: str, target: str) -> str:
         return os.path.join(self.root, self.output_pattern.format(shot=shot, target=target))
@@ -320,6 +322,10 @@ def parse_manifest(data: dict, path: str) -> Manifest:
         c.fail("output", "missing key 'pattern' (e.g. \"out/{target}/{shot}.pc2\")")
     pattern = _check_pattern(c, c.string(out["pattern"], "output.pattern"), len(targets) > 1)
     report = os.path.join(c.root, c.string(out["report"], "output.report")) if "report" in out else None
+    cache = opts.get("cache", DEFAULT_CACHE)
+    if cache is not False and (not isinstance(cache, str) or not cache):
+        c.fail("options.cache", f"expected a folder name or false, got {cache!r}")
+    cache = os.path.join(c.root, cache) if cache else None
     return Manifest(path=path, root=c.root, source=source, targets=tuple(targets), shots=tuple(shots),
                     output_pattern=pattern, report=report, backend=backend, device=device,
-                    chunk_frames=chunk_frames, io_frames=io_frames, retries=retries)
+                    chunk_frames=chunk_frames, io_frames=io_frames, retries=retries, cache=cache)

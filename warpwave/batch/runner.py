@@ -225,10 +225,10 @@ class _Execution:
             if p.remesh_key not in remeshes:
                 remeshes[p.remesh_key] = self.client.submit(
                     tasks.remesh_source, p.remesh_key, self.m.source.neutral, p.target.levels, p.target.base_faces,
-                    key=f"warpwave-remesh-{p.remesh_key}", retries=self.m.retries)
+                    self.m.cache, key=f"warpwave-remesh-{p.remesh_key}", retries=self.m.retries)
             self.plan_futures[name] = self.client.submit(
                 tasks.build_plan, p.plan_key, remeshes[p.remesh_key], p.target.neutral, p.landmarks,
-                p.same_topology, p.options, key=f"warpwave-plan-{p.plan_key}", retries=self.m.retries)
+                p.same_topology, p.options, self.m.cache, key=f"warpwave-plan-{p.plan_key}", retries=self.m.retries)
             self.plan_summaries[name] = self.client.submit(tasks.plan_summary, self.plan_futures[name],
                                                            key=f"warpwave-{self.token}-plan-{name}")
 

@@ -20,7 +20,9 @@ partial file under an output name.
 from __future__ import annotations
 
 import collections
+import contextlib
 import os
+import pickle
 import shutil
 import threading
 import time
@@ -29,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..io import AnimationFileError, AnimationWriter, open_animation
+from ..io.atomic import atomic_path
 from . import records
 
 __all__ = ["remesh_source", "build_plan", "retarget_range", "assemble", "Plan", "ChunkSpec", "JobSpec",
@@ -55,9 +58,35 @@ def cached(key: str, build):
 
 
 def clear_cache() -> None:
+    """Forget this process's remeshes and plans (and the build counts)."""
     with _lock:
         _cache.clear()
     BUILDS.clear()
+
+
+def disk_cached(folder: str | None, name: str, build):
+    """``build()`` once per ``name`` in the cache ``folder`` (None: no disk cache): a pickle written
+    atomically, read back by later batches (a new local cluster per ``warpwave batch`` call would
+    otherwise remesh and plan again on every rerun). The name holds a hash of every input and the
+    warpwave version; an unreadable entry is rebuilt. Pickles run code when loaded: the folder must be
+    one only you write to (the default is beside the manifest)."""
+    if folder is None:
+        return build()
+    path = os.path.join(folder, name + ".pickle")
+    try:
+        with open(path, "rb") as fh:
+            return pickle.load(fh)
+    except FileNotFoundError:
+        pass
+    except Exception:  # noqa: BLE001 - a corrupt or stale entry: rebuild it
+        with contextlib.suppress(OSError):
+            os.remove(path)
+    value = build()
+    with contextlib.suppress(OSError):
+        os.makedirs(folder, exist_ok=True)
+        with atomic_path(path, overwrite=True) as tmp, open(tmp, "wb") as fh:
+            pickle.dump(value, fh, protocol=pickle.HIGHEST_PROTOCOL)
+    return value
 
 
 def one_line(e: BaseException) -> str:
@@ -85,15 +114,16 @@ class Broken:
     reason: str
 
 
-def remesh_source(key: str, path: str, levels: int, base_faces: int | None):
-    """The :class:`~warpwave.Remesh` of the source neutral ``path`` (cached by ``key``), or Broken."""
+def remesh_source(key: str, path: str, levels: int, base_faces: int | None, cache_dir: str | None = None):
+    """The :class:`~warpwave.Remesh` of the source neutral ``path`` (cached by ``key`` in this process
+    and in ``cache_dir``), or Broken."""
     def build():
         from ..remesher import remesh
         v, f = read_face(path, "source neutral")
         BUILDS["remesh"] += 1
         return remesh(v, f, levels=levels, base_faces=base_faces)
     try:
-        return cached(key, build)
+        return cached(key, lambda: disk_cached(cache_dir, f"remesh-{key}", build))
     except ValueError as e:
         return Broken(f"{path}: cannot remesh the source: {one_line(e)}")
 
@@ -115,6 +145,7 @@ class Plan:
     options: dict
     seconds: float = 0.0
     error: str | None = None
+    cache_dir: str | None = None
     _built: object = None
 
     @property
@@ -135,7 +166,9 @@ class Plan:
         if self.error is not None:
             raise ValueError(self.error)
         if self._built is None:
-            self._built = cached(self.key, self._build)
+            warp = self.options.get("backend") == "warp"     # device buffers: never pickled
+            self._built = cached(self.key, self._build if warp else
+                                 lambda: disk_cached(self.cache_dir, f"plan-{self.key}", self._build))
         return self._built
 
     def __getstate__(self):
@@ -145,11 +178,12 @@ class Plan:
         return state
 
 
-def build_plan(key: str, remesh, target_path: str, landmarks, same_topology: bool, options: dict) -> Plan:
+def build_plan(key: str, remesh, target_path: str, landmarks, same_topology: bool, options: dict,
+               cache_dir: str | None = None) -> Plan:
     """The retargeting plan from the source remesh to the target neutral ``target_path``."""
     t = time.perf_counter()
     v, f = read_face(target_path, "target neutral")
-    plan = Plan(key, remesh, v, f, landmarks, same_topology, dict(options))
+    plan = Plan(key, remesh, v, f, landmarks, same_topology, dict(options), cache_dir=cache_dir)
     if isinstance(remesh, Broken):
         plan.error = remesh.reason
     elif options.get("backend") != "warp":
