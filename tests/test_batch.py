@@ -252,8 +252,10 @@ def test_interrupted_batch_rerun_redoes_only_what_was_not_finished(project, clie
 
     with pytest.raises(KeyboardInterrupt):
         batch.run(project / "batch.toml", client=client, progress=stop_after_first_job)
-    deadline = time.time() + 30                                  # let cancelled tasks still running end
-    while any(client.processing().values()) and time.time() < deadline:
+    # Dask's cancel does not stop a task already running in a worker thread: let those end
+    deadline = time.time() + 60
+    while any(client.run(lambda dask_worker: dask_worker.state.executing_count).values()) \
+            and time.time() < deadline:
         time.sleep(0.05)
     data = json.loads((project / "out" / "batch-report.json").read_text())
     assert data["summary"]["done"] == 1 and data["summary"]["cancelled"] >= 1

@@ -168,14 +168,46 @@ class Plan:
         if self._built is None:
             warp = self.options.get("backend") == "warp"     # device buffers: never pickled
             self._built = cached(self.key, self._build if warp else
-                                 lambda: disk_cached(self.cache_dir, f"plan-{self.key}", self._build))
+                                 lambda: _disk_plan(self.cache_dir, self.key, self._build))
         return self._built
 
     def __getstate__(self):
         state = dict(self.__dict__)
         if self.options.get("backend") == "warp":
             state["_built"] = None
+        elif not isinstance(self.remesh, Broken):
+            state["_wavelet_operators"] = wavelet_operators(self.remesh.hierarchy)
         return state
+
+    def __setstate__(self, state):
+        operators = state.pop("_wavelet_operators", None)
+        self.__dict__.update(state)
+        if operators is not None:
+            restore_wavelet_operators(self.remesh.hierarchy, operators)
+
+
+# The wavelet update operators are cached per Hierarchy object (warpwave.wavelets), not on it: an
+# unpickled plan would rebuild them on its first frames (measured on the ICT face at 2 levels: the first
+# 20 frames 3.7 s instead of 0.08 s). They travel with a pickled plan and are put back under the
+# unpickled hierarchy.
+def wavelet_operators(h) -> dict:
+    from .. import wavelets
+    return {"alpha": dict(wavelets._entry(h)["alpha"])}
+
+
+def restore_wavelet_operators(h, operators: dict) -> None:
+    from .. import wavelets
+    wavelets._entry(h)["alpha"].update(operators["alpha"])
+
+
+def _disk_plan(folder: str | None, key: str, build):
+    """A SciPy FaceRetargeter through the disk cache, with its wavelet operators."""
+    def build_with_operators():
+        rt = build()
+        return rt, wavelet_operators(rt.retargeter.hierarchy)
+    rt, operators = disk_cached(folder, f"plan-{key}", build_with_operators)
+    restore_wavelet_operators(rt.retargeter.hierarchy, operators)
+    return rt
 
 
 def build_plan(key: str, remesh, target_path: str, landmarks, same_topology: bool, options: dict,
