@@ -197,7 +197,11 @@ def _client(client, scheduler: str | None, workers: int | None, gpu: bool):
         return
     from distributed import Client
     if scheduler is not None:
-        with Client(scheduler, set_as_default=False) as c:
+        try:
+            c = Client(scheduler, set_as_default=False, timeout=30)
+        except (OSError, TimeoutError, ValueError) as e:
+            raise ValueError(f"{scheduler}: cannot connect to the Dask scheduler ({tasks.one_line(e)})") from None
+        with c:
             yield c
         return
     with local_cluster(workers, gpu=gpu) as cluster, Client(cluster, set_as_default=False) as c:
