@@ -96,7 +96,7 @@ def test_demo_writes_every_output(demo):
 def test_demo_report_has_stages_and_small_errors(demo):
     _, out = demo
     report = json.loads((out / "report.json").read_text())
-    for stage in ("load", "remesh", "precompute", "retarget", "map back", "write", "sheet"):
+    for stage in ("load", "remesh", "precompute", "retarget", "write", "sheet"):
         assert report["stages_seconds"][stage] >= 0
     assert report["frames"] == FRAMES and report["levels"] == LEVELS
     assert report["remesh_quality"]["loops_kept"] is True
@@ -183,8 +183,7 @@ def test_retarget_remeshed_matches_the_library(smile_case, shared_remesh, capsys
     got = read_animation(out)
     assert got.shape == (5, 9409, 3)
     rm = shared_remesh(neutral, faces, levels=LEVELS)
-    r = Retargeter(rm.hierarchy, rm.sample(neutral)[0], rm.sample(target)[0])
-    want = rm.to_original(r.retarget(rm.sample(frames)), neutral=target)
+    want = rm.retargeter(target).retarget(frames)
     # PC2 stores float32: coordinates up to ~20 cm round to within 2e-6 cm; the retargeting itself
     # is the same float64 computation chunked differently (sums reordered, ~1e-12).
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-5)
@@ -198,7 +197,7 @@ def test_retarget_semi_regular_input_skips_remeshing(smile_case, shared_remesh, 
     _, neutral, faces, target, frames = smile_case
     rm = shared_remesh(neutral, faces, levels=LEVELS)
     h = rm.hierarchy
-    s0, t0, x = rm.sample(neutral)[0], rm.sample(target)[0], rm.sample(frames)
+    s0, t0, x = rm.sample(neutral), rm.sample(target), rm.sample(frames)
     write_mesh(tmp_path / "s.obj", s0, h.faces())
     write_mesh(tmp_path / "t.ply", t0, h.faces())
     write_animation(tmp_path / "a.pc2", x.astype(np.float32))

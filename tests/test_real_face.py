@@ -21,9 +21,9 @@ def test_close_to_ict_linear_transfer(ict, ict_remesh3, identity, amount, expres
     rm, v = ict_remesh3, ict["neutral"]
     target_orig = v + amount * (ict[identity] - v)
     source = rm.vertices
-    target = rm.sample(target_orig)[0]
-    frame = rm.sample(ict[expression])[0]
-    reference = rm.sample(target_orig + ict[expression] - v)[0]
+    target = rm.sample(target_orig)
+    frame = rm.sample(ict[expression])
+    reference = rm.sample(target_orig + ict[expression] - v)
     r = Retargeter(rm.hierarchy, source, target)
     out = r.retarget(frame)
     disp = np.linalg.norm(frame - source, axis=1).max()
@@ -38,7 +38,7 @@ def test_back_to_original_topology(ict, ict_remesh3):
     """The retargeted smile mapped back to the 9409 original vertices stays close to the linear transfer."""
     rm, v = ict_remesh3, ict["neutral"]
     target_orig = ict["identity000"]
-    r = Retargeter(rm.hierarchy, rm.vertices, rm.sample(target_orig)[0])
+    r = Retargeter(rm.hierarchy, rm.vertices, rm.sample(target_orig))
     out = rm.to_original(r.retarget(rm.sample(np.stack([v, ict["smile"]]))), neutral=target_orig)
     assert out.shape == (2, 9409, 3)
     np.testing.assert_allclose(out[0], target_orig, atol=1e-9)        # neutral in, target neutral out

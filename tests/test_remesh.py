@@ -68,7 +68,7 @@ def test_structure(result, face):
     for m in (result.S, result.T):
         assert m.min() >= 0
         np.testing.assert_allclose(np.asarray(m.sum(axis=1)).ravel(), 1.0, atol=1e-12)
-    np.testing.assert_allclose(result.sample(v)[0], result.vertices, atol=1e-12)
+    np.testing.assert_allclose(result.sample(v), result.vertices, atol=1e-12)
 
 
 def test_base_face_count_default(result):
@@ -152,13 +152,13 @@ def test_batches_match_single_frames(result, face, expressions):
     fine = result.sample(frames)
     assert fine.shape == (3, result.vertices.shape[0], 3)
     for i in range(3):
-        np.testing.assert_array_equal(result.sample(frames[i])[0], fine[i])
+        np.testing.assert_array_equal(result.sample(frames[i]), fine[i])
     back = result.to_original(fine)
     assert back.shape == frames.shape
-    np.testing.assert_allclose(result.to_original(fine[1])[0], back[1], atol=1e-12)
+    np.testing.assert_allclose(result.to_original(fine[1]), back[1], atol=1e-12)
     # A user-given neutral: mapping displacements from it returns it exactly.
     other = expressions["smile"]
-    np.testing.assert_allclose(result.to_original(result.sample(other), neutral=other)[0], other, atol=1e-9)
+    np.testing.assert_allclose(result.to_original(result.sample(other), neutral=other), other, atol=1e-9)
     with pytest.raises(ValueError, match="frames"):
         result.sample(np.zeros((5, 3)))
     with pytest.raises(ValueError, match="frames"):
@@ -182,7 +182,7 @@ def test_one_remesh_serves_identities_and_expressions(result, face, expressions)
         else:
             assert c["flipped_normals"] <= 1e-3 * nf and c["min_angle_deg"] >= MIN_ANGLE
         # Mapping displacements from this shape as neutral returns it exactly.
-        np.testing.assert_allclose(result.to_original(result.sample(x), neutral=x)[0], x, atol=1e-9)
+        np.testing.assert_allclose(result.to_original(result.sample(x), neutral=x), x, atol=1e-9)
 
 
 def test_time(result):
@@ -244,7 +244,7 @@ def test_synthetic_two_holes(sheet):
     assert q.faces_in_holes == 0 and q.boundary_offset < 1e-9
     assert q.flipped_param == 0 and q.flipped_normals == 0 and q.min_angle_deg >= MIN_ANGLE
     assert q.hausdorff_rel < HAUSDORFF_MAX
-    np.testing.assert_allclose(r.to_original(r.sample(v))[0], v, atol=1e-9)
+    np.testing.assert_allclose(r.to_original(r.sample(v)), v, atol=1e-9)
     # A smooth deformation comes back to within a small fraction of an edge.
     bend = v + np.c_[np.zeros((len(v), 2)), 0.1 * v[:, 0] ** 2]
     p99 = r.round_trip_p99(bend)[0]

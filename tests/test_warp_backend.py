@@ -389,7 +389,7 @@ def test_retargeter_warp_backend_on_the_real_face(ict, ict_remesh3, device, deta
     expressions onto the 2.5x identity000 face: warp (float32) against scipy (float64), batch and preview."""
     from warpwave import Retargeter
     rm, v = ict_remesh3, ict["neutral"]
-    target = rm.sample(v + 2.5 * (ict["identity000"] - v))[0]
+    target = rm.sample(v + 2.5 * (ict["identity000"] - v))
     frames = rm.sample(np.stack([ict[e] for e in ("smile", "frown", "blink", "jawOpen", "browInnerUp_L", "neutral")]))
     ref_rt = Retargeter(rm.hierarchy, rm.vertices, target, details=details)
     ref = ref_rt.retarget(frames)

@@ -81,9 +81,9 @@ def paper_face(levels: int = 3, base_faces: int = 90):
 
     v, f = ict_face()
     rm = remesh(v, f, levels=levels, base_faces=base_faces)
-    s0 = rm.sample(v)[0]
-    t0 = rm.sample(ict_face("identity000")[0])[0]
-    deltas = np.stack([rm.sample(ict_face(n)[0])[0] - s0 for n in EXPRESSIONS])
+    s0 = rm.sample(v)
+    t0 = rm.sample(ict_face("identity000")[0])
+    deltas = np.stack([rm.sample(ict_face(n)[0]) - s0 for n in EXPRESSIONS])
     return rm.hierarchy, s0, t0, deltas
 
 

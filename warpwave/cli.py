@@ -353,50 +353,30 @@ def _open_source_animation(path, num_vertices: int, source_path):
     return reader
 
 
-class _Pipeline:
-    """Source frames (original topology) -> target frames (original topology), per chunk."""
-
-    def __init__(self, retargeter, remeshed=None, target_neutral=None):
-        self.retargeter = retargeter
-        self.remeshed = remeshed
-        self.target_neutral = target_neutral
-
-    def __call__(self, chunk: np.ndarray) -> np.ndarray:
-        if self.remeshed is None:
-            return np.asarray(self.retargeter.retarget(chunk))
-        x = self.remeshed.sample(chunk)
-        y = np.asarray(self.retargeter.retarget(x))
-        return self.remeshed.to_original(y, neutral=self.target_neutral)
-
-
-def _build_pipeline(args, s_v, s_f, t_v, backend, device, say):
+def _build_pipeline(args, s_v, s_f, t_v, t_f, backend, device, say):
+    """The public pipeline (``Remesh.retargeter``) for the command's options; a semi-regular source (as
+    warpwave writes it) is used as its own remesh (identity maps), anything else is remeshed."""
     from .hierarchy import Hierarchy
-    from .retarget import Retargeter
-
-    opts = dict(scale=args.scale, frames=args.frame_mode, details=args.details, backend=backend,
-                device=device, chunk_frames=args.chunk)
-    def retargeter(h, s0, t0):
-        try:
-            return Retargeter(h, s0, t0, **opts)
-        except ValueError as e:  # e.g. a degenerate base mesh: name the faces it came from
-            raise CliError(args.source_neutral, f"cannot retarget onto {args.target_neutral}: {e}") from e
+    from .remesher import remesh, semi_regular_remesh
 
     h = Hierarchy.from_finest(s_f)
     if h is not None:
         say(f"semi-regular input: {h.faces(0).shape[0]} base faces, {h.levels} levels; no remeshing")
-        return _Pipeline(retargeter(h, s_v, t_v))
-    from .remesher import remesh
-
-    t = time.perf_counter()
+        rm = semi_regular_remesh(h, s_v)
+    else:
+        t = time.perf_counter()
+        try:
+            rm = remesh(s_v, s_f, levels=args.levels, base_faces=args.base_faces)
+        except ValueError as e:
+            raise CliError(args.source_neutral, f"cannot remesh: {e}") from e
+        h = rm.hierarchy
+        say(f"remeshed {args.source_neutral}: {h.faces(0).shape[0]} base faces, {h.levels} levels, "
+            f"{h.num_vertices()} vertices ({time.perf_counter() - t:.1f} s)")
     try:
-        rm = remesh(s_v, s_f, levels=args.levels, base_faces=args.base_faces)
-    except ValueError as e:
-        raise CliError(args.source_neutral, f"cannot remesh: {e}") from e
-    h = rm.hierarchy
-    say(f"remeshed {args.source_neutral}: {h.faces(0).shape[0]} base faces, {h.levels} levels, "
-        f"{h.num_vertices()} vertices ({time.perf_counter() - t:.1f} s)")
-    s_sr, t_sr = rm.sample(s_v)[0], rm.sample(t_v)[0]
-    return _Pipeline(retargeter(h, s_sr, t_sr), rm, t_v)
+        return rm.retargeter(t_v, t_f, scale=args.scale, frames=args.frame_mode, details=args.details,
+                             backend=backend, device=device, chunk_frames=args.chunk)
+    except ValueError as e:  # e.g. a degenerate base mesh: name the faces it came from
+        raise CliError(args.source_neutral, f"cannot retarget onto {args.target_neutral}: {e}") from e
 
 
 @contextlib.contextmanager
@@ -445,14 +425,14 @@ def _retarget(args) -> int:
             if n > MAX_FRAMES:
                 raise CliError(args.out, f"a .glb stores at most {MAX_FRAMES} frames (one morph target each) "
                                          f"and the source has {n}; write .pc2, .mdd or .usd instead")
-        pipeline = _build_pipeline(args, s_v, s_f, t_v, backend, device, say)
+        pipeline = _build_pipeline(args, s_v, s_f, t_v, t_f, backend, device, say)
         rate = getattr(reader, "frame_rate", None)
         bar = _bar(n, "retarget", not args.quiet)
         t1 = time.perf_counter()
         try:
             with AnimationWriter(args.out, len(s_v), overwrite=args.force, frame_rate=rate, faces=s_f) as w:
                 for chunk in reader.iter_chunks(args.chunk):
-                    w.write(pipeline(chunk))
+                    w.write(np.asarray(pipeline.retarget(chunk)))
                     bar.update(len(chunk))
         finally:
             bar.close()

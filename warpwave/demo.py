@@ -7,12 +7,13 @@ What :func:`run_demo` does, stage by stage (each stage is timed in the report):
             expressions with smooth, overlapping weight curves (:func:`expression_weights`);
 2. remesh   the neutral once to a semi-regular mesh (every ICT shape shares the topology, so one
             remesh serves source and targets);
-3. precompute one :class:`~warpwave.Retargeter` per target (frames, scale, wavelet filters);
-4. retarget the sampled source frames on the semi-regular mesh;
-5. map back to the original topology, ``to_original(out, neutral=target_neutral)``;
-6. write    ``source.pc2`` and ``<target>.pc2`` point caches with ``<name>_neutral.obj`` meshes (and
+3. precompute one pipeline per target, ``rm.retargeter(target_neutral, ...)`` (frames, scale, wavelet
+            filters, the residual level: :class:`~warpwave.pipeline.FaceRetargeter`);
+4. retarget the source frames, original topology in and out (sampled onto the semi-regular mesh,
+            retargeted there, mapped back, plus the residual level the semi-regular mesh cannot hold);
+5. write    ``source.pc2`` and ``<target>.pc2`` point caches with ``<name>_neutral.obj`` meshes (and
             ``.usd`` when usd-core is installed);
-7. sheet    ``sheet.png`` (rows: the frames where each expression peaks; columns: source | targets);
+6. sheet    ``sheet.png`` (rows: the frames where each expression peaks; columns: source | targets);
             then ``report.json`` / ``report.md``.
 
 Targets: ``exaggerated`` = neutral + 2.5 (identity000 - neutral); ``rotated`` = 0.85 R_y(25 deg)
@@ -275,7 +276,7 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
     """Build the demo into ``out_dir`` (created if missing) and return its report (a dict, also
     written as ``report.json``).
 
-    backend, device : passed to :class:`~warpwave.Retargeter` ("scipy" float64 reference on the CPU, or
+    backend, device : passed to :meth:`warpwave.Remesh.retargeter` ("scipy" float64 reference on the CPU, or
         "warp" on device "cpu" / "cuda").
     progress : ``progress(stage, done, total)``; called with ``(stage, 0, 1)`` and ``(stage, 1, 1)``
         around each stage, and per retargeted chunk with ``(label, frames_done, num_frames)``, where
@@ -285,7 +286,6 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
     from .remesher import remesh
     from .io import write_animation, write_mesh
     from .render import contact_sheet
-    from .retarget import Retargeter
 
     num_frames = int(num_frames)
     if num_frames < 2:
@@ -310,29 +310,25 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
 
     rm = st.run("remesh", remesh, neutral, faces, levels=levels, base_faces=base_faces)
     h = rm.hierarchy
-    src_sr = st.run("sample", rm.sample, src)                      # (F, Vn, 3)
-    src_neutral_sr = st.run("sample", rm.sample, neutral)[0]       # (Vn, 3)
     delta = src - neutral[None]
 
     results, outputs = {}, {}
     for tgt in targets:
-        tgt_sr = st.run("sample", rm.sample, tgt.neutral)[0]
         reference = tgt.neutral[None] + delta @ tgt.linear.T
         runs = {}
         for frames_mode, details in tgt.runs:
-            rt = st.run("precompute", Retargeter, h, src_neutral_sr, tgt_sr, frames=frames_mode,
-                        details=details, backend=backend, device=device)
+            rt = st.run("precompute", rm.retargeter, tgt.neutral, frames=frames_mode, details=details,
+                        backend=backend, device=device)
             run = f"{frames_mode}/{details}"
             label = f"retarget {tgt.name} ({run} frames/details)"
-            out_sr = np.empty_like(src_sr)
+            out = np.empty((num_frames, rt.num_target_vertices, 3))
             t = time.perf_counter()
             for a in range(0, num_frames, chunk_frames):
                 b = min(a + chunk_frames, num_frames)
-                out_sr[a:b] = np.asarray(rt.retarget(src_sr[a:b]))
+                out[a:b] = np.asarray(rt.retarget(src[a:b]))
                 st.progress(label, b, num_frames)
             dt = time.perf_counter() - t
             st.add("retarget", dt)
-            out = st.run("map back", rm.to_original, out_sr, neutral=tgt.neutral)
             runs[run] = {
                 "frames": frames_mode,
                 "details": details,

@@ -44,7 +44,7 @@ from .remeshing.fine import fine_parameter_points, inverse_map, surface_map
 from .remeshing.flatten import hole_corners, loop_lengths, parameterize, signed_areas, zipper_fill
 from .remeshing.locate import locate
 
-__all__ = ["remesh", "Remesh", "RemeshQuality"]
+__all__ = ["remesh", "Remesh", "RemeshQuality", "semi_regular_remesh"]
 
 RemeshQuality = q.RemeshQuality
 
@@ -71,9 +71,10 @@ class Remesh:
     face_under : (Ff,) int64 original face under each finest face's parameter centroid (the triangle
         it maps into; an index >= the original face count means a hole fill).
     quality : RemeshQuality.
+    faces : (F_orig, 3) int32 faces of the original topology (None if not known).
     """
 
-    def __init__(self, hierarchy, vertices, params, S, T, neutral, base, face_under, quality):
+    def __init__(self, hierarchy, vertices, params, S, T, neutral, base, face_under, quality, faces=None):
         self.hierarchy = hierarchy
         self.vertices = vertices
         self.params = params
@@ -83,6 +84,7 @@ class Remesh:
         self.base = base
         self.face_under = face_under
         self.quality = quality
+        self.faces = None if faces is None else np.asarray(faces, dtype=np.int32)
 
     @property
     def num_original(self) -> int:
@@ -93,12 +95,15 @@ class Remesh:
         return int(self.S.shape[0])
 
     def sample(self, frames) -> np.ndarray:
-        """Frames of the original topology, (V_orig, 3) or (F, V_orig, 3) -> (F, Vn, 3) float64."""
+        """Frames of the original topology, (V_orig, 3) or (F, V_orig, 3) -> (Vn, 3) / (F, Vn, 3)
+        float64 (the rank of the input is kept)."""
         x = validate_vertices(frames, self.num_original, name="frames")
-        return _apply(self.S, x)
+        out = _apply(self.S, x)
+        return out[0] if x.ndim == 2 else out
 
     def to_original(self, frames, neutral=None) -> np.ndarray:
-        """Fine frames (Vn, 3) or (F, Vn, 3) -> (F, V_orig, 3): ``neutral + T @ (frames - S @ neutral)``.
+        """Fine frames (Vn, 3) or (F, Vn, 3) -> (V_orig, 3) / (F, V_orig, 3) (rank kept):
+        ``neutral + T @ (frames - S @ neutral)``.
 
         neutral: (V_orig, 3) of the original topology; defaults to the mesh the remesh was built from.
         """
@@ -106,7 +111,8 @@ class Remesh:
         n = self.neutral if neutral is None else validate_vertices(neutral, self.num_original, name="neutral",
                                                                    batch=False)
         d = (x.reshape(-1, self.num_fine, 3) if x.ndim == 2 else x) - (self.S @ n)[None]
-        return n[None] + _apply(self.T, d)
+        out = n[None] + _apply(self.T, d)
+        return out[0] if x.ndim == 2 else out
 
     def round_trip_errors(self, frames, neutral=None) -> np.ndarray:
         """(F, V_orig) per-vertex distance ``|to_original(sample(x)) - x|`` of original-topology frames."""
@@ -127,7 +133,7 @@ class Remesh:
         """
         x = validate_vertices(frame, self.num_original, name="frame", batch=False)
         ff = self.hierarchy.faces(self.hierarchy.levels)
-        xf = self.sample(x)[0]
+        xf = self.sample(x)
         flipped = q.flipped_normal_faces(xf, ff, x, np.asarray(faces), self.face_under)
         return {"flipped_normals": int(flipped.size), "min_angle_deg": float(q.face_min_angles(xf, ff).min())}
 
@@ -148,6 +154,18 @@ class Remesh:
     def __repr__(self) -> str:
         return (f"Remesh(levels={self.hierarchy.levels}, base_faces={self.hierarchy.faces(0).shape[0]}, "
                 f"fine_vertices={self.num_fine}, original_vertices={self.num_original})")
+
+
+def semi_regular_remesh(hierarchy: Hierarchy, vertices) -> Remesh:
+    """A mesh that already has subdivision connectivity in warpwave's vertex order (e.g. recognised by
+    :meth:`Hierarchy.from_finest`) as its own :class:`Remesh`: identity maps, so ``sample`` and
+    ``to_original`` return the frames as they are and the residual level is zero.
+
+    vertices : (Vn, 3) float, the finest-level positions. No parameterisation, base or quality."""
+    v = validate_vertices(vertices, hierarchy.num_vertices(), name="vertices", batch=False)
+    eye = sp.identity(v.shape[0], format="csr")
+    ff = hierarchy.faces(hierarchy.levels)
+    return Remesh(hierarchy, v, None, eye, eye, v, None, np.arange(ff.shape[0], dtype=np.int64), None, faces=ff)
 
 
 def _apply(m: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
@@ -215,7 +233,7 @@ def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
         rounds += 1
     quality = _measure(ctx, base, fine, checks, int(levels), rounds, t0)
     return Remesh(fine["hierarchy"], fine["x"], fine["p"], fine["S"], fine["T"], v, base, fine["centroid_tri"],
-                  quality)
+                  quality, faces=f)
 
 
 class _Context:

@@ -1,0 +1,155 @@
+"""The public pipeline ``Remesh.retargeter``: own topology in, own topology out, the residual level.
+
+Bounds. The reference path is float64 with ~10 sparse sums per output value, so results agree to
+~1e-12 of the positions; "exact" is asserted as 1e-9 of the largest displacement. The Warp path is
+float32 at displacement scale: inputs and outputs round to float32 at coordinates up to
+``max|x|`` (~17 cm here), i.e. to ``eps32 * max|x|``, and the ~10 weighted sums in between add a few
+``eps32`` of the displacement; the bound is ``8 eps32 max|x| + 1e-5 max|d|``.
+"""
+import numpy as np
+import pytest
+import warp as wp
+
+import stage_errors
+from warpwave.data import ict_face, ict_shape_names
+
+EPS32 = float(np.finfo(np.float32).eps)
+EXPRESSIONS = [n for n in ict_shape_names() if n != "generic_neutral_mesh" and not n.startswith("identity")]
+
+wp.init()
+_CUDA = wp.get_cuda_device_count()
+DEVICES = ["cpu"] + [f"cuda:{i}" for i in range(_CUDA)] + (
+    [] if _CUDA else [pytest.param("cuda", marks=pytest.mark.skip(reason="no CUDA device"))])
+
+
+@pytest.fixture(scope="module")
+def frames(ict):
+    """(E, 9409, 3): every bundled expression as a full mesh of the generic neutral's topology."""
+    return np.stack([ict_face(n)[0] for n in EXPRESSIONS])
+
+
+def f32_bound(x, d):
+    return 8 * EPS32 * float(np.abs(x).max()) + 1e-5 * float(np.abs(d).max())
+
+
+@pytest.mark.parametrize("details", ["global", "local"])
+def test_self_retarget_is_exact(ict_remesh3, ict, frames, details):
+    v = ict["neutral"]
+    rt = ict_remesh3.retargeter(v, details=details)
+    out = rt.retarget(frames)
+    d = frames - v
+    assert out.shape == frames.shape and out.dtype == np.float64
+    rel = np.abs(out - frames).max() / np.abs(d).max()
+    assert rel < 1e-9, rel
+    # Without the residual level the semi-regular mesh drops part of the motion (DESIGN.md §10):
+    # this is what the residual restores, so it must be far from exact.
+    lossy = ict_remesh3.retargeter(v, details=details, residual=False).retarget(frames)
+    assert np.abs(lossy - frames).max() / np.abs(d).max() > 0.01
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("details", ["global", "local"])
+def test_self_retarget_warp(ict_remesh3, ict, frames, details, device):
+    v = ict["neutral"]
+    rt = ict_remesh3.retargeter(v, details=details, backend="warp", device=device)
+    out = rt.retarget(frames)
+    assert out.dtype == np.float32 and out.shape == frames.shape
+    stage_errors.check(out, frames, f32_bound(frames, frames - v), "pipeline self-retarget", device)
+    one = rt.preview(frames[3])
+    stage_errors.check(one, frames[3], f32_bound(frames, frames - v), "pipeline preview", device)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("details", ["global", "local"])
+def test_warp_equals_scipy_on_another_identity(ict_remesh3, ict, frames, details, device):
+    v = ict["neutral"]
+    target = v + 2.0 * (ict["identity000"] - v)
+    ref = ict_remesh3.retargeter(target, details=details).retarget(frames)
+    got = ict_remesh3.retargeter(target, details=details, backend="warp", device=device).retarget(frames)
+    stage_errors.check(got, ref, f32_bound(ref, frames - v), "pipeline warp vs scipy", device)
+
+
+def test_zero_motion_returns_the_target_neutral(ict_remesh3, ict):
+    v = ict["neutral"]
+    target = ict["identity001"]
+    for details in ("global", "local"):
+        out = ict_remesh3.retargeter(target, details=details).retarget(v)
+        np.testing.assert_array_equal(out, target)
+
+
+def test_without_residual_it_is_the_papers_map(ict_remesh3, ict, frames):
+    """residual=False is exactly sample -> Retargeter -> to_original (what the CLI did before)."""
+    from warpwave import Retargeter
+
+    rm, v = ict_remesh3, ict["neutral"]
+    target = ict["identity000"]
+    got = rm.retargeter(target, details="local", residual=False).retarget(frames[:4])
+    r = Retargeter(rm.hierarchy, rm.sample(v), rm.sample(target), details="local")
+    want = rm.to_original(r.retarget(rm.sample(frames[:4])), neutral=target)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(frames - v).max())
+
+
+def test_linear_in_the_displacement(ict_remesh3, ict):
+    v = ict["neutral"]
+    rt = ict_remesh3.retargeter(ict["identity000"], details="local")
+    a, b = ict["blink"] - v, ict["jawOpen"] - v
+    y0 = rt.retarget(v)
+    ya, yb = rt.retarget(v + a) - y0, rt.retarget(v + b) - y0
+    mix = rt.retarget(v + 0.3 * a - 1.7 * b) - y0
+    np.testing.assert_allclose(mix, 0.3 * ya - 1.7 * yb, rtol=0, atol=1e-9 * np.abs(mix).max())
+
+
+def test_residual_lowers_the_error_against_icts_linear_model(ict_remesh3, ict):
+    """On another identity the residual carries the lid motion the semi-regular mesh drops: the error
+    against ICT's own transfer (target + delta) falls, at the mean and at the worst vertex."""
+    v = ict["neutral"]
+    target = v + 2.0 * (ict["identity000"] - v)
+    blink = ict["blink"]
+    ref = target + (blink - v)
+    d = np.linalg.norm(ref - target, axis=1)
+    errs = {}
+    for residual in (True, False):
+        out = ict_remesh3.retargeter(target, residual=residual).retarget(blink)
+        e = np.linalg.norm(out - ref, axis=1)
+        errs[residual] = (e.mean() / d.mean(), e.max() / d.max())
+    print(f"blink on 2x identity000: with residual mean {errs[True][0]:.4f} max {errs[True][1]:.4f}; "
+          f"without mean {errs[False][0]:.4f} max {errs[False][1]:.4f}")
+    assert errs[True][0] < 0.9 * errs[False][0]
+    assert errs[True][1] < errs[False][1]
+
+
+def test_shapes_chunks_and_preview(ict_remesh3, ict, frames):
+    v = ict["neutral"]
+    rt = ict_remesh3.retargeter(ict["identity001"], chunk_frames=3)
+    batch = rt.retarget(frames[:7])
+    assert batch.shape == (7, v.shape[0], 3)
+    assert rt.retarget(frames[2]).shape == v.shape
+    np.testing.assert_array_equal(rt.preview(frames[2]), rt.retarget(frames[2]))
+    streamed = np.concatenate(list(rt.retarget_chunks([frames[:2], frames[2:5], frames[5:7]])))
+    np.testing.assert_allclose(streamed, batch, rtol=0, atol=1e-12)
+    assert rt.num_source_vertices == rt.num_target_vertices == v.shape[0]
+    assert rt.target_faces.shape == ict["faces"].shape
+    assert rt.options["details"] == "global" if "details" in rt.options else True
+    # Remesh.sample / to_original keep the rank of their input.
+    assert ict_remesh3.sample(v).shape == (ict_remesh3.num_fine, 3)
+    assert ict_remesh3.to_original(ict_remesh3.sample(v)).shape == v.shape
+
+
+def test_bad_input_is_named(ict_remesh3, ict, frames):
+    v = ict["neutral"]
+    rt = ict_remesh3.retargeter(v)
+    with pytest.raises(ValueError, match=r"frames must have shape \(9409, 3\)"):
+        rt.retarget(np.zeros((2, 100, 3)))
+    bad = frames[:3].copy()
+    bad[2, 77, 1] = np.nan
+    with pytest.raises(ValueError, match=r"frame 2.*vertex 77|vertex 77.*frame 2"):
+        rt.retarget(bad)
+    with pytest.raises(TypeError, match="unknown option"):
+        ict_remesh3.retargeter(v, detail="local")
+    with pytest.raises(ValueError, match="residual"):
+        ict_remesh3.retargeter(v, residual="yes")
+    with pytest.raises(ValueError, match="target_vertices"):
+        ict_remesh3.retargeter(v[:-1])
+    rw = ict_remesh3.retargeter(v, backend="warp", device="cpu")
+    with pytest.raises(ValueError, match="frame 2, vertex 77"):
+        rw.retarget(bad)
