@@ -1,0 +1,232 @@
+"""The public pipeline: animation of a source face, in its own topology, onto a target face, in its own.
+
+::
+
+    source frames X (F, V_s, 3)                                      target frames Y (F, V_t, 3)
+          |  D = X - X0                                                        ^
+          |--- S_s ---> d (F, V_n, 3) --- wavelet retarget (Retargeter) ---> e |--- Y0 + T_t e
+          |                                                                    |
+          '--- r = D - T_s d  (the residual level) --- C, M_v ------------------'   + M_v (C r)
+
+``S_s`` / ``T_s`` are the source remesh's maps (original -> fine semi-regular -> original), ``T_t`` the
+target's (the same maps for a target of the source's topology; for another topology the
+correspondence of :meth:`warpwave.Remesh.transfer`), ``C`` (V_t, V_s) the point of the source's own
+surface that corresponds to each target vertex (the identity for the same topology) and ``M_v`` a 3x3
+map per target vertex (identity for global details).
+
+The residual level (DESIGN.md §10). ``to_original(sample(.))`` is not the identity: a semi-regular mesh
+of a few thousand vertices cannot represent all the motion the original mesh carries (on the ICT face at
+3 levels a blink loses 5.9% of its displacement on average and 13% at the worst lid vertex). The paper
+(§3.3) carries every wavelet level from source to target as its coefficients, ``m_hat = m``; the
+residual ``r = D - T_s S_s D`` is treated as one more level above the finest wavelet level and carried
+the same way: copied for ``details="global"`` (the paper's rule), through per-vertex frames of the two
+neutral surfaces times the scale ``s`` for ``details="local"`` (as the local details are), and
+through ``C`` for a target of another topology. The whole map stays linear in ``D``, a zero
+displacement still returns ``Y0`` exactly, and a face retargeted onto itself (or onto any target of its
+topology with ``s = 1`` and identical base frames) gets ``D`` back exactly: ``T_s d + r = D``.
+``residual=False`` gives the paper's map alone (what ``to_original(retarget(sample(X)))`` computed).
+"""
+from __future__ import annotations
+
+from typing import Iterable, Iterator
+
+import numpy as np
+import scipy.sparse as sp
+
+from .frames import paired_frames
+from .mesh import check_vertex_shape, validate_faces, validate_vertices
+from .retarget import DEFAULT_CHUNK_BYTES, Retargeter, _check_host_frames
+
+__all__ = ["FaceRetargeter"]
+
+# Options passed through to the fine-level Retargeter (its keyword arguments, less the backend's).
+_RETARGETER_OPTIONS = ("scale", "frames", "details", "lifting", "disk", "max_twist")
+
+
+class FaceRetargeter:
+    """Retarget frames of a source face's own topology onto a target face's own topology.
+
+    Build it with :meth:`warpwave.Remesh.retargeter` (or :meth:`build`). Linear in the displacement
+    ``frames - source neutral``; see the module docstring for the data flow and the residual level.
+
+    Attributes
+    ----------
+    source, target : :class:`~warpwave.Remesh` of the two faces (one shared ``hierarchy``; for a target
+        of the source's topology ``target`` shares the source's ``S`` and ``T``).
+    retargeter : the fine-level :class:`~warpwave.Retargeter` (its ``plan``, ``scale``, frames).
+    residual : bool, whether the residual level is carried.
+    residual_maps : (V_t, 3, 3) float64 per-target-vertex maps of the residual (local details), or None
+        (global details: the residual is copied).
+    source_map : (V_t, V_s) CSR float64, ``C``.
+    num_source_vertices, num_target_vertices : V_s, V_t.
+    source_faces, target_faces : (F, 3) int32 or None (source faces unknown to the remesh).
+    scale : float, the retarget's factor ``s``.
+    options : dict, the options it was built with.
+    backend, device : as given (device resolved for backend="warp").
+    """
+
+    def __init__(self, source, target, *, residual: bool = True, backend: str = "scipy", device=None,
+                 chunk_frames: int | None = None, **options):
+        unknown = sorted(set(options) - set(_RETARGETER_OPTIONS))
+        if unknown:
+            raise TypeError(f"unknown option(s) {', '.join(unknown)}; accepted: "
+                            f"{', '.join(_RETARGETER_OPTIONS + ('residual', 'backend', 'device', 'chunk_frames'))}")
+        if not isinstance(residual, (bool, np.bool_)):
+            raise ValueError(f"residual must be True or False, got {residual!r}")
+        if backend not in ("scipy", "warp"):
+            raise ValueError(f"backend must be 'scipy' or 'warp', got {backend!r}")
+        if target.hierarchy is not source.hierarchy:
+            raise ValueError("source and target remeshes must share one hierarchy (use Remesh.transfer)")
+        self.source, self.target = source, target
+        self.residual = bool(residual)
+        self.backend = backend
+        self.options = dict(options, residual=self.residual, backend=backend, device=device,
+                            chunk_frames=chunk_frames)
+        self.num_source_vertices = source.num_original
+        self.num_target_vertices = target.num_original
+        self.source_faces = getattr(source, "faces", None)
+        self.target_faces = getattr(target, "faces", None)
+        self._x0 = np.asarray(source.neutral, dtype=np.float64)
+        self._y0 = np.asarray(target.neutral, dtype=np.float64)
+        self._fine_x0 = source.S @ self._x0
+        self._fine_y0 = np.asarray(target.vertices, dtype=np.float64) if target.S is not source.S \
+            else source.S @ self._y0
+        # The fine retarget runs at displacement scale: frames are passed as d = S_s D, so its own
+        # neutrals only define the frames and the scale (the plan), never an offset to cancel.
+        self.retargeter = Retargeter(source.hierarchy, self._fine_x0, self._fine_y0, backend="scipy",
+                                     chunk_frames=chunk_frames, **options)
+        self.scale = self.retargeter.scale
+        self.source_map = getattr(target, "source_map", None)
+        if self.source_map is None:
+            if self.num_target_vertices != self.num_source_vertices:
+                raise ValueError("a target of another topology needs its correspondence (Remesh.transfer)")
+            self.source_map = sp.identity(self.num_source_vertices, format="csr")
+        self.source_map = sp.csr_matrix(self.source_map, dtype=np.float64)
+        self.residual_maps = None
+        if self.retargeter.details_mode == "local":
+            self.residual_maps = _residual_maps(source.hierarchy, self._fine_x0, self._fine_y0, target.T,
+                                                self.scale)
+        vn = source.num_fine
+        self.chunk_frames = int(chunk_frames) if chunk_frames is not None else \
+            max(1, DEFAULT_CHUNK_BYTES // (24 * max(vn, self.num_source_vertices, self.num_target_vertices)))
+        self._warp = None
+        if backend == "warp":
+            from .pipeline_warp import WarpFacePipeline
+            self._warp = WarpFacePipeline(self, device=device)
+        self.device = None if self._warp is None else str(self._warp.device)
+
+    @classmethod
+    def build(cls, source, target_vertices, target_faces=None, landmarks=None, *, transfer_options=None,
+              **options) -> "FaceRetargeter":
+        """A pipeline from the source remesh to a target neutral.
+
+        target_vertices : (V_t, 3) float, the target's neutral.
+        target_faces : (F_t, 3) int or None. None, or faces equal to the source's, means the source's
+            topology (then V_t == V_s and the target uses the source's maps); other faces mean another
+            topology, corresponded by ``source.transfer(target_vertices, target_faces, landmarks,
+            **transfer_options)``.
+        landmarks : for another topology, see :func:`warpwave.correspondence.transfer`; ignored for the
+            source's topology (the vertices correspond by index).
+        options : ``residual`` (default True), ``backend`` ("scipy" | "warp"), ``device``,
+            ``chunk_frames`` and the :class:`~warpwave.Retargeter` options (scale, frames, details,
+            lifting, disk, max_twist).
+        """
+        same = target_faces is None
+        if not same:
+            tf = validate_faces(target_faces, name="target_faces")
+            sf = getattr(source, "faces", None)
+            same = sf is not None and tf.shape == sf.shape and np.array_equal(tf, sf) and \
+                np.asarray(target_vertices).shape[0] == source.num_original
+        if same:
+            target = _same_topology_target(source, target_vertices)
+        else:
+            target = source.transfer(target_vertices, target_faces, landmarks, **(transfer_options or {}))
+        return cls(source, target, **options)
+
+    # -- application ----------------------------------------------------------------------------------
+    def retarget(self, frames):
+        """Source frames (V_s, 3) or (F, V_s, 3) -> target frames (V_t, 3) / (F, V_t, 3).
+
+        backend="scipy": float64. backend="warp": float32 NumPy for host input (warp arrays stay on
+        their device). Processed ``chunk_frames`` at a time (bounded working memory)."""
+        if self._warp is not None:
+            return self._warp.retarget(_check_host_frames(frames, "frames"))
+        vs, vt = self.num_source_vertices, self.num_target_vertices
+        x = check_vertex_shape(frames, vs, "frames")
+        if x.ndim == 2:
+            return self._chunk(validate_vertices(x, vs, "frames")[None])[0]
+        out = np.empty((x.shape[0], vt, 3), dtype=np.float64)
+        for a in range(0, x.shape[0], self.chunk_frames):
+            chunk = validate_vertices(x[a:a + self.chunk_frames], vs, "frames", first_frame=a)
+            out[a:a + len(chunk)] = self._chunk(chunk)
+        return out
+
+    def retarget_chunks(self, chunks: Iterable) -> Iterator:
+        """Retarget a stream of (k, V_s, 3) chunks (e.g. ``open_animation(path).iter_chunks(64)``),
+        yielding (k, V_t, 3) per chunk; memory stays bounded for any frame count."""
+        for chunk in chunks:
+            yield self.retarget(chunk)
+
+    def preview(self, frame):
+        """One (V_s, 3) frame -> (V_t, 3) with minimal latency (Warp: reused buffers)."""
+        if self._warp is not None:
+            return self._warp.preview(_check_host_frames(frame, "frame"))
+        x = check_vertex_shape(frame, self.num_source_vertices, "frame", batch=False)
+        return self.retarget(x)
+
+    def _chunk(self, x: np.ndarray) -> np.ndarray:
+        """(k, V_s, 3) float64 -> (k, V_t, 3) float64, the reference path of the module docstring."""
+        src, tgt = self.source, self.target
+        out = np.empty((x.shape[0], self.num_target_vertices, 3))
+        d = np.empty((x.shape[0], src.num_fine, 3))
+        disp = x - self._x0[None]
+        for f in range(x.shape[0]):
+            d[f] = src.S @ disp[f]
+        # The fine retarget of absolute fine frames S_s X0 + d, less its target neutral: e.
+        e = self.retargeter.retarget(d + self._fine_x0[None]) - self._fine_y0[None]
+        for f in range(x.shape[0]):
+            out[f] = self._y0 + tgt.T @ e[f]
+            if self.residual:
+                r = self.source_map @ (disp[f] - src.T @ d[f])
+                if self.residual_maps is not None:
+                    r = np.einsum("vab,vb->va", self.residual_maps, r)
+                out[f] += r
+        return out
+
+    def __repr__(self) -> str:
+        return (f"FaceRetargeter(V_s={self.num_source_vertices}, V_t={self.num_target_vertices}, "
+                f"fine={self.source.num_fine}, residual={self.residual}, backend={self.backend!r})")
+
+
+def _same_topology_target(source, target_vertices):
+    """A Remesh of a target of the source's topology: the source's maps, the target's neutral."""
+    from .remesher import Remesh
+
+    y0 = validate_vertices(target_vertices, source.num_original, name="target_vertices", batch=False)
+    return Remesh(source.hierarchy, source.S @ y0, source.params, source.S, source.T, y0, source.base,
+                  source.face_under, source.quality, faces=getattr(source, "faces", None))
+
+
+def _residual_maps(h, fine_source, fine_target, T, scale: float) -> np.ndarray:
+    """(V_t, 3, 3) maps ``s R_t R_s^T`` of the residual for local details.
+
+    ``R`` are edge-tangent frames (normal, tangent toward the first one-ring neighbour) of the two fine
+    neutral meshes, which share connectivity, so the frames agree by construction; each target vertex
+    takes the frame of the fine vertex that carries the largest weight in its row of ``T_t`` (the
+    residual is a per-vertex detail, like the finest wavelet coefficients that local details map
+    through per-vertex frames, DESIGN.md §5)."""
+    topo = h.topology(h.levels)
+    reference = topo.ring[topo.ring_ptr[:-1]].astype(np.int64)
+    fs, ft = paired_frames(fine_source, fine_target, topo.faces, reference, mode="edge")
+    maps = scale * np.einsum("vab,vcb->vac", ft.frames, fs.frames)
+    T = sp.csr_matrix(T)
+    rows = np.repeat(np.arange(T.shape[0]), np.diff(T.indptr))
+    order = np.lexsort((-np.abs(T.data), rows))           # per row, the largest weight first
+    first = np.full(T.shape[0], -1, dtype=np.int64)
+    keep = np.ones(order.size, dtype=bool)
+    keep[1:] = rows[order][1:] != rows[order][:-1]
+    first[rows[order][keep]] = T.indices[order][keep]
+    out = np.broadcast_to(scale * np.eye(3), (T.shape[0], 3, 3)).copy()
+    has = first >= 0
+    out[has] = maps[first[has]]
+    return out
