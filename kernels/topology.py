@@ -6,15 +6,17 @@ The public pipeline (:class:`warpwave.pipeline.FaceRetargeter`) runs, per frame 
     d      = S_s D                        sampled onto the fine semi-regular mesh (V_n)   sample_displacement
     r      = D - T_s d                    what the fine mesh cannot represent (residual)  residual
     e      = retarget(d)                  the wavelet retarget, at displacement scale    (kernels/lifting.py)
-    Y[f]   = Y0 + T_t e + M (C r)         target frame, own topology (V_t)               compose_output
+    Y[f]   = Y0 + (1 - w) (T_t e + M C r) + w M C D                                      compose_output
 
 ``S`` and ``T`` are the remesh's sparse barycentric maps, ``C`` the correspondence from each target
 vertex to a point of the source's own surface (the identity for a target of the source's topology) and
-``M`` a 3x3 map per target vertex (local details; skipped for global ones). Every sparse map is a CSR
+``M`` a 3x3 map per target vertex (the identity for global details) and ``w`` the contact weight of
+each target vertex (1 on the lid and lip contours, falling to 0 a band away: there the source
+displacement is carried as it is, so that gaps the source closes close on the target too). Every sparse map is a CSR
 table read as a gather (``ptr`` (rows + 1,) int32, ``idx`` int32, ``w`` float32), one thread per
 (frame, row), so nothing needs atomics and the result is deterministic. ``compose_output`` adds the
-residual where the output is written: the fine-to-original map, the residual carry and ``+ Y0`` are one
-pass over the output. Everything between input and output stays at displacement scale, which is what
+residual where the output is written: the fine-to-original map, the residual carry, the contact blend
+and ``+ Y0`` are one pass over the output. Everything between input and output stays at displacement scale, which is what
 float32 needs (positions are ~10 cm, motions ~1 mm-1 cm).
 
 Arrays are ``wp.array2d(dtype=wp.vec3)`` of shape (frames, vertices), as in kernels/lifting.py.
@@ -64,14 +66,21 @@ def compose_output(y0: wp.array(dtype=wp.vec3), t_ptr: wp.array(dtype=wp.int32),
                    t_w: wp.array(dtype=wp.float32), fine: wp.array2d(dtype=wp.vec3),
                    c_ptr: wp.array(dtype=wp.int32), c_idx: wp.array(dtype=wp.int32),
                    c_w: wp.array(dtype=wp.float32), res: wp.array2d(dtype=wp.vec3), add_residual: int,
-                   maps: wp.array(dtype=wp.mat33), map_residual: int, out: wp.array2d(dtype=wp.vec3)):
-    """``out[f, v] = y0[v] + (T_t fine[f])[v] + M_v (C res[f])[v]`` (residual terms only if
-    ``add_residual``; ``M_v`` only if ``map_residual``). dim = (F, V_t)."""
+                   maps: wp.array(dtype=wp.mat33), x: wp.array2d(dtype=wp.vec3), x0: wp.array(dtype=wp.vec3),
+                   contact: wp.array(dtype=wp.float32), add_contact: int, out: wp.array2d(dtype=wp.vec3)):
+    """``out[f, v] = y0[v] + (1 - w_v) ((T_t fine[f])[v] + M_v (C res[f])[v]) + w_v M_v (C (x[f] - x0))[v]``
+    with ``w = contact`` (only if ``add_contact``; the residual term only if ``add_residual``).
+    dim = (F, V_t)."""
     f, v = wp.tid()
     acc = gather(t_ptr, t_idx, t_w, fine, f, v)
     if add_residual != 0:
-        r = gather(c_ptr, c_idx, c_w, res, f, v)
-        if map_residual != 0:
-            r = maps[v] * r
-        acc = acc + r
+        acc = acc + maps[v] * gather(c_ptr, c_idx, c_w, res, f, v)
+    if add_contact != 0:
+        w = contact[v]
+        if w > 0.0:
+            d = wp.vec3(0.0)
+            for e in range(c_ptr[v], c_ptr[v + 1]):
+                k = c_idx[e]
+                d = d + c_w[e] * (x[f, k] - x0[k])
+            acc = (1.0 - w) * acc + w * (maps[v] * d)
     out[f, v] = y0[v] + acc

@@ -78,12 +78,12 @@ def test_zero_motion_returns_the_target_neutral(ict_remesh3, ict):
 
 
 def test_without_residual_it_is_the_papers_map(ict_remesh3, ict, frames):
-    """residual=False is exactly sample -> Retargeter -> to_original (what the CLI did before)."""
+    """residual=False, contacts=False is exactly sample -> Retargeter -> to_original (the paper's map)."""
     from warpwave import Retargeter
 
     rm, v = ict_remesh3, ict["neutral"]
     target = ict["identity000"]
-    got = rm.retargeter(target, details="local", residual=False).retarget(frames[:4])
+    got = rm.retargeter(target, details="local", residual=False, contacts=False).retarget(frames[:4])
     r = Retargeter(rm.hierarchy, rm.sample(v), rm.sample(target), details="local")
     want = rm.to_original(r.retarget(rm.sample(frames[:4])), neutral=target)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(frames - v).max())

@@ -149,9 +149,10 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Retarget the source animation A (frames of the source face S) onto the target face T.\n\n"
             "Meshes may be semi-regular (subdivision connectivity in warpwave's vertex order, as warpwave\n"
-            "writes them), used as they are, or arbitrary triangle meshes; then S, A and T must share one\n"
-            "topology (same vertex count and faces), S is remeshed to a semi-regular mesh and the result is\n"
-            "mapped back to the original vertices. Formats follow the file extension: OBJ, PLY, PC2, MDD,\n"
+            "writes them), used as they are, or arbitrary triangle meshes; then S is remeshed to a\n"
+            "semi-regular mesh and the result is mapped back to T's own vertices. T may share S's topology\n"
+            "or have its own (another vertex count, triangulation or holes): then pass --target-landmarks\n"
+            "and warpwave corresponds the two faces. Formats follow the file extension: OBJ, PLY, PC2, MDD,\n"
             ".npy/.npz (F, V, 3), a folder or pattern of OBJ/PLY files, glTF binary .glb (morph targets,\n"
             "at most 2000 frames), USD when usd-core is installed.\n\n"
             "The animation streams through chunk by chunk, so memory stays bounded for any length. The\n"
@@ -179,6 +180,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="detail coefficients: 'global' (the paper: copied in world axes, default) or "
                         "'local' (re-expressed in per-vertex frames and scaled; use it when the target is "
                         "rotated or rescaled relative to the source)")
+    r.add_argument("--target-landmarks", metavar="TL", default=None,
+                   help="landmarks of a target of another topology: JSON {name: vertex index} (or {name: "
+                        "{triangle, barycentric}}) matched by name with the source's (the bundled ICT face's "
+                        "are built in); needed when T's topology differs from S's")
+    r.add_argument("--source-landmarks", metavar="SL", default=None,
+                   help="landmarks of the source, same JSON form (default: the built-in ICT landmarks when S "
+                        "is the ICT face topology)")
+    r.add_argument("--no-residual", dest="residual", action="store_false",
+                   help="drop the residual level (the motion the semi-regular mesh cannot hold; DESIGN "
+                        "§10): the paper's map alone")
+    r.add_argument("--allow-bad-remesh", action="store_true",
+                   help="go on when the remesher's quality check fails (flipped faces, faces in holes, "
+                        "slivers, ...) instead of stopping with the reasons")
     _add_compute(r)
     r.add_argument("--chunk", type=_positive_int, default=64, metavar="N",
                    help="frames read, retargeted and written at a time (default 64)")
@@ -353,9 +367,41 @@ def _open_source_animation(path, num_vertices: int, source_path):
     return reader
 
 
-def _build_pipeline(args, s_v, s_f, t_v, t_f, backend, device, say):
+def _landmarks(args, s_v, s_f, t_v, t_f):
+    """Landmarks for a target of another topology, from --target-landmarks / --source-landmarks."""
+    if args.target_landmarks is None:
+        raise CliError(args.target_neutral,
+                       f"has another topology than the source neutral {args.source_neutral} ({len(t_v)} vertices "
+                       f"and {len(t_f)} faces against {len(s_v)} and {len(s_f)}): pass --target-landmarks "
+                       f"T.json, a JSON object {{name: vertex index}} with the names of the source's landmarks "
+                       f"(built in for the ICT face; else also --source-landmarks)")
+    from .io import read_landmarks
+
+    def read(path):
+        try:
+            return read_landmarks(path)
+        except (OSError, ValueError) as e:
+            raise CliError(path, f"cannot read landmarks: {e}") from e
+
+    target = read(args.target_landmarks)
+    source = None if args.source_landmarks is None else read(args.source_landmarks)
+    return {"target": target, "source": source}
+
+
+def _check_remesh_quality(rm, args) -> None:
+    """Stop with the remesher's reasons when its quality check failed, unless --allow-bad-remesh."""
+    q = rm.quality
+    if q is None or getattr(q, "ok", True) or args.allow_bad_remesh:
+        return
+    reasons = "; ".join(getattr(q, "reasons", []) or ["quality check failed"])
+    raise CliError(args.source_neutral, f"the remesh is not good enough ({reasons}); try --base-faces or "
+                                        f"--levels, or pass --allow-bad-remesh to go on")
+
+
+def _build_pipeline(args, s_v, s_f, t_v, t_f, landmarks, backend, device, say):
     """The public pipeline (``Remesh.retargeter``) for the command's options; a semi-regular source (as
-    warpwave writes it) is used as its own remesh (identity maps), anything else is remeshed."""
+    warpwave writes it) is used as its own remesh (identity maps), anything else is remeshed.
+    ``t_f`` None: the target shares the source's topology."""
     from .hierarchy import Hierarchy
     from .remesher import remesh, semi_regular_remesh
 
@@ -372,11 +418,21 @@ def _build_pipeline(args, s_v, s_f, t_v, t_f, backend, device, say):
         h = rm.hierarchy
         say(f"remeshed {args.source_neutral}: {h.faces(0).shape[0]} base faces, {h.levels} levels, "
             f"{h.num_vertices()} vertices ({time.perf_counter() - t:.1f} s)")
+        _check_remesh_quality(rm, args)
+    opts = dict(scale=args.scale, frames=args.frame_mode, details=args.details, residual=args.residual,
+                backend=backend, device=device, chunk_frames=args.chunk)
+    t = time.perf_counter()
     try:
-        return rm.retargeter(t_v, t_f, scale=args.scale, frames=args.frame_mode, details=args.details,
-                             backend=backend, device=device, chunk_frames=args.chunk)
-    except ValueError as e:  # e.g. a degenerate base mesh: name the faces it came from
-        raise CliError(args.source_neutral, f"cannot retarget onto {args.target_neutral}: {e}") from e
+        if t_f is None:
+            return rm.retargeter(t_v, **opts)
+        marks = landmarks["target"]
+        rt = rm.retargeter(t_v, t_f, marks, transfer_options={"source_landmarks": landmarks["source"]}, **opts)
+    except ValueError as e:  # e.g. a degenerate base mesh, bad landmarks: name the files they came from
+        raise CliError(args.target_neutral, f"cannot retarget {args.source_neutral} onto it: {e}") from e
+    q = rt.target.quality
+    say(f"corresponded {args.target_neutral} ({time.perf_counter() - t:.1f} s): "
+        + (q.summary() if hasattr(q, "summary") else str(q)))
+    return rt
 
 
 @contextlib.contextmanager
@@ -410,12 +466,8 @@ def _retarget(args) -> int:
     backend, device = _backend(args)
     s_v, s_f = _read_mesh(args.source_neutral, "source neutral mesh")
     t_v, t_f = _read_mesh(args.target_neutral, "target neutral mesh")
-    if len(t_v) != len(s_v):
-        raise CliError(args.target_neutral, f"target neutral has {len(t_v)} vertices but the source neutral "
-                                            f"{args.source_neutral} has {len(s_v)} (they must share one topology)")
-    if t_f.shape != s_f.shape or not np.array_equal(t_f, s_f):
-        raise CliError(args.target_neutral, f"target neutral's faces differ from those of the source neutral "
-                                            f"{args.source_neutral} (they must share one topology)")
+    same = len(t_v) == len(s_v) and t_f.shape == s_f.shape and np.array_equal(t_f, s_f)
+    landmarks = None if same else _landmarks(args, s_v, s_f, t_v, t_f)
     t0 = time.perf_counter()
     with _open_source_animation(args.source_anim, len(s_v), args.source_neutral) as reader:
         _check_output(args.out, args.force)  # inputs first, then the output, then the slow part
@@ -425,19 +477,19 @@ def _retarget(args) -> int:
             if n > MAX_FRAMES:
                 raise CliError(args.out, f"a .glb stores at most {MAX_FRAMES} frames (one morph target each) "
                                          f"and the source has {n}; write .pc2, .mdd or .usd instead")
-        pipeline = _build_pipeline(args, s_v, s_f, t_v, t_f, backend, device, say)
+        pipeline = _build_pipeline(args, s_v, s_f, t_v, None if same else t_f, landmarks, backend, device, say)
         rate = getattr(reader, "frame_rate", None)
         bar = _bar(n, "retarget", not args.quiet)
         t1 = time.perf_counter()
         try:
-            with AnimationWriter(args.out, len(s_v), overwrite=args.force, frame_rate=rate, faces=s_f) as w:
+            with AnimationWriter(args.out, len(t_v), overwrite=args.force, frame_rate=rate, faces=t_f) as w:
                 for chunk in reader.iter_chunks(args.chunk):
                     w.write(np.asarray(pipeline.retarget(chunk)))
                     bar.update(len(chunk))
         finally:
             bar.close()
         t2 = time.perf_counter()
-    say(f"wrote {args.out}: {n} frames of {len(s_v)} vertices in {t2 - t0:.1f} s "
+    say(f"wrote {args.out}: {n} frames of {len(t_v)} vertices in {t2 - t0:.1f} s "
         f"({n / max(t2 - t1, 1e-9):.1f} frames/s retargeting)")
     return 0
 

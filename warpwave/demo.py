@@ -187,6 +187,36 @@ def linear_transfer_error(out: np.ndarray, reference: np.ndarray, target_neutral
     }
 
 
+# Where each hole's gap is read: the lids at the blink peak, the lips at the jaw-open peak.
+_CONTACT_FRAMES = {"eye_left": "blink", "eye_right": "blink", "mouth": "jaw open"}
+
+
+def contact_report(out: np.ndarray, reference: np.ndarray, target_neutral: np.ndarray, faces: np.ndarray,
+                   key_frames: dict[str, int]) -> dict:
+    """Lid and lip gaps (:func:`warpwave.contacts.contour_gap`, cm) of retargeted frames at the key frame
+    where each closes or opens (:data:`_CONTACT_FRAMES`), beside the reference's and the neutral's.
+
+    out, reference : (F, V, 3); target_neutral : (V, 3); faces : (T, 3). Returns ``{hole: {"frame",
+    "gap", "reference", "neutral", "excess"}}``, ``excess = (gap - reference) / reference``."""
+    from .contacts import contour_gap, face_holes
+
+    report = {}
+    for hole, (a, b) in face_holes(target_neutral, faces).items():
+        key = _CONTACT_FRAMES.get(hole)
+        if key not in key_frames:
+            continue
+        f = key_frames[key]
+        gap, ref = contour_gap(out[f], a, b), contour_gap(reference[f], a, b)
+        report[hole] = {"frame": int(f), "gap": gap, "reference": ref, "neutral": contour_gap(target_neutral, a, b),
+                        "excess": (gap - ref) / ref if ref > 0 else float("inf")}
+    return report
+
+
+def _deformation_transfer(neutral, target_neutral, faces, frames):
+    from .baselines import DeformationTransfer
+    return DeformationTransfer(neutral, target_neutral, faces).transfer(frames)
+
+
 def _usd_available() -> bool:
     try:
         import pxr  # noqa: F401
@@ -339,7 +369,13 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
             }
             if (frames_mode, details) == tgt.runs[0]:
                 outputs[tgt.name] = out
-        results[tgt.name] = {"description": tgt.description, "written": "/".join(tgt.runs[0]), "runs": runs}
+                runs[run]["contacts"] = st.run("contacts", contact_report, out, reference, tgt.neutral, faces,
+                                               key_frames)
+        dt_out = st.run("deformation transfer", _deformation_transfer, neutral, tgt.neutral, faces, src)
+        baseline = {"errors": linear_transfer_error(dt_out, reference, tgt.neutral, key_frames),
+                    "contacts": contact_report(dt_out, reference, tgt.neutral, faces, key_frames)}
+        results[tgt.name] = {"description": tgt.description, "written": "/".join(tgt.runs[0]), "runs": runs,
+                             "deformation_transfer": baseline}
 
     def j(name: str) -> str:
         return os.path.join(out_dir, name)
@@ -419,6 +455,23 @@ def report_markdown(report: dict) -> str:
             e = r["errors"]
             lines.append(f"| {name} | {details} | {r['scale']:.4f} | {e['rel_mean']:.4f} | {e['rel_max']:.4f} | "
                          f"{e['abs_max_cm']:.4f} | {r['frames_per_second']:.1f} |")
+    lines += ["", "Deformation transfer (Sumner & Popovic, the baseline) on the same frames:", "",
+              "| target | mean (all frames) | max (all frames) | max abs (cm) |", "|---|---:|---:|---:|"]
+    for name, t in report["targets"].items():
+        e = t["deformation_transfer"]["errors"]
+        lines.append(f"| {name} | {e['rel_mean']:.4f} | {e['rel_max']:.4f} | {e['abs_max_cm']:.4f} |")
+    lines += ["", "Lid and lip gaps (median distance between the two sides of each hole, cm; lids at the blink "
+              "peak, lips at the jaw-open peak), written runs and deformation transfer against the reference:", "",
+              "| target | hole | frame | neutral | reference | warpwave | vs ref | DT | vs ref |",
+              "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, t in report["targets"].items():
+        ours = t["runs"][t["written"]].get("contacts", {})
+        theirs = t["deformation_transfer"]["contacts"]
+        for hole, c in ours.items():
+            d = theirs.get(hole, {})
+            lines.append(f"| {name} | {hole} | {c['frame']} | {c['neutral']:.3f} | {c['reference']:.3f} | "
+                         f"{c['gap']:.3f} | {100 * c['excess']:+.1f}% | {d.get('gap', float('nan')):.3f} | "
+                         f"{100 * d.get('excess', float('nan')):+.1f}% |")
     lines += ["", "Per key frame (written runs):", "",
               "| target | expression | frame | mean | max |", "|---|---|---:|---:|---:|"]
     for name, t in report["targets"].items():

@@ -37,7 +37,7 @@ from .frames import paired_frames
 from .mesh import check_vertex_shape, validate_faces, validate_vertices
 from .retarget import DEFAULT_CHUNK_BYTES, Retargeter, _check_host_frames
 
-__all__ = ["FaceRetargeter"]
+__all__ = ["FaceRetargeter", "contact_weights", "CONTACT_BAND"]
 
 # Options passed through to the fine-level Retargeter (its keyword arguments, less the backend's).
 _RETARGETER_OPTIONS = ("scale", "frames", "details", "lifting", "disk", "max_twist")
@@ -65,14 +65,15 @@ class FaceRetargeter:
     backend, device : as given (device resolved for backend="warp").
     """
 
-    def __init__(self, source, target, *, residual: bool = True, backend: str = "scipy", device=None,
-                 chunk_frames: int | None = None, **options):
+    def __init__(self, source, target, *, residual: bool = True, contacts: bool = True, backend: str = "scipy",
+                 device=None, chunk_frames: int | None = None, **options):
         unknown = sorted(set(options) - set(_RETARGETER_OPTIONS))
         if unknown:
             raise TypeError(f"unknown option(s) {', '.join(unknown)}; accepted: "
-                            f"{', '.join(_RETARGETER_OPTIONS + ('residual', 'backend', 'device', 'chunk_frames'))}")
-        if not isinstance(residual, (bool, np.bool_)):
-            raise ValueError(f"residual must be True or False, got {residual!r}")
+                            f"{', '.join(_RETARGETER_OPTIONS + ('residual', 'contacts', 'backend', 'device', 'chunk_frames'))}")
+        for name, flag in (("residual", residual), ("contacts", contacts)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {flag!r}")
         if backend not in ("scipy", "warp"):
             raise ValueError(f"backend must be 'scipy' or 'warp', got {backend!r}")
         if target.hierarchy is not source.hierarchy:
@@ -80,8 +81,8 @@ class FaceRetargeter:
         self.source, self.target = source, target
         self.residual = bool(residual)
         self.backend = backend
-        self.options = dict(options, residual=self.residual, backend=backend, device=device,
-                            chunk_frames=chunk_frames)
+        self.options = dict(options, residual=self.residual, contacts=bool(contacts), backend=backend,
+                            device=device, chunk_frames=chunk_frames)
         self.num_source_vertices = source.num_original
         self.num_target_vertices = target.num_original
         self.source_faces = getattr(source, "faces", None)
@@ -106,6 +107,10 @@ class FaceRetargeter:
         if self.retargeter.details_mode == "local":
             self.residual_maps = _residual_maps(source.hierarchy, self._fine_x0, self._fine_y0, target.T,
                                                 self.scale)
+        self.contact_weights = None
+        if contacts and self.source_faces is not None:
+            w = self.source_map @ contact_weights(self._x0, self.source_faces)
+            self.contact_weights = w if np.any(w > 0) else None
         vn = source.num_fine
         self.chunk_frames = int(chunk_frames) if chunk_frames is not None else \
             max(1, DEFAULT_CHUNK_BYTES // (24 * max(vn, self.num_source_vertices, self.num_target_vertices)))
@@ -184,14 +189,19 @@ class FaceRetargeter:
             d[f] = src.S @ disp[f]
         # The fine retarget of absolute fine frames S_s X0 + d, less its target neutral: e.
         e = self.retargeter.retarget(d + self._fine_x0[None]) - self._fine_y0[None]
+        w = self.contact_weights
         for f in range(x.shape[0]):
-            out[f] = self._y0 + tgt.T @ e[f]
+            y = tgt.T @ e[f]
             if self.residual:
-                r = self.source_map @ (disp[f] - src.T @ d[f])
-                if self.residual_maps is not None:
-                    r = np.einsum("vab,vb->va", self.residual_maps, r)
-                out[f] += r
+                y += self._map(self.source_map @ (disp[f] - src.T @ d[f]))
+            if w is not None:
+                y = (1 - w)[:, None] * y + w[:, None] * self._map(self.source_map @ disp[f])
+            out[f] = self._y0 + y
         return out
+
+    def _map(self, r: np.ndarray) -> np.ndarray:
+        """Per-target-vertex maps of the residual / contact terms (identity for global details)."""
+        return r if self.residual_maps is None else np.einsum("vab,vb->va", self.residual_maps, r)
 
     def __repr__(self) -> str:
         return (f"FaceRetargeter(V_s={self.num_source_vertices}, V_t={self.num_target_vertices}, "
@@ -230,3 +240,40 @@ def _residual_maps(h, fine_source, fine_target, T, scale: float) -> np.ndarray:
     has = first >= 0
     out[has] = maps[first[has]]
     return out
+
+
+# A contour's band reaches this fraction of its hole's width (corner to corner) into the face: the
+# lids' full travel (a blink moves the whole upper lid) and the lips' margin, not the cheeks.
+CONTACT_BAND = 0.35
+
+
+def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTACT_BAND) -> np.ndarray:
+    """(V,) float64 contact weights: 1 on the boundary of each inner hole (eyes, mouth: the lid and lip
+    contours), falling smoothly (C1 smoothstep of the edge-path distance) to 0 at ``band`` times the
+    hole's corner-to-corner width; 0 on a face without inner holes. The outer rim is not a contact.
+
+    Why: where the source closes a gap (lids in a blink, lips in a press), the two sides of the gap
+    move toward each other by exactly the gap; the wavelet retarget turns the base displacements by
+    the change of frames between the faces and scales them by ``s``, which leaves the lids a little
+    open or pushes the lips through each other (measured on ICT identities: ``bench/quality.py``).
+    Near a contour the pipeline therefore carries the source displacement itself (copied, or through
+    the local maps, as the details are), which brings the two sides together where the source's meet."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from .contacts import face_holes
+    from .mesh import MeshTopology
+
+    v = np.asarray(vertices, dtype=np.float64)
+    topo = MeshTopology.from_faces(faces, v.shape[0])
+    a, b = topo.edges[:, 0], topo.edges[:, 1]
+    length = np.linalg.norm(v[a] - v[b], axis=1)
+    graph = sp.csr_matrix((np.r_[length, length], (np.r_[a, b], np.r_[b, a])), shape=(v.shape[0],) * 2)
+    w = np.zeros(v.shape[0])
+    for side_a, side_b in face_holes(v, faces).values():
+        loop = np.unique(np.r_[side_a, side_b])
+        width = float(np.linalg.norm(v[side_a[0]] - v[side_a[-1]]))
+        reach = band * width
+        dist = dijkstra(graph, indices=loop, min_only=True, limit=reach)
+        t = np.clip(1.0 - dist / reach, 0.0, 1.0)
+        w = np.maximum(w, t * t * (3 - 2 * t))
+    return w
