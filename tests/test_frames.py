@@ -282,6 +282,36 @@ def test_paired_frames_share_the_fallback(ict):
     assert (s.reason[only_t] == fr.REASON_FORCED).all()
 
 
+def test_max_twist_forces_the_edge_frame_where_the_axes_turn_apart(ict):
+    """paired_frames(max_twist=10) on the ICT face against a 2.5x exaggerated identity: exactly the
+    principal vertices whose J turns (relative to the reference tangent) by more than 10 degrees more
+    on one face than on the other take the edge frame on both, with the edge-mode frames there;
+    every other vertex keeps the max_twist=None result bit for bit."""
+    v, f, ref = ict
+    w = v + 2.5 * (ict_face("identity000")[0] - v)
+    s, t = paired_frames(v, w, f, ref)
+    es, et = paired_frames(v, w, f, ref, mode="edge")
+    angle = lambda lf, e: np.arctan2(np.einsum("ij,ij->i", np.cross(e[:, :, 1], lf.frames[:, :, 1]),
+                                               lf.frames[:, :, 0]),
+                                     np.einsum("ij,ij->i", e[:, :, 1], lf.frames[:, :, 1]))
+    twist = np.degrees(np.abs(np.angle(np.exp(1j * (angle(s, es.frames) - angle(t, et.frames))))))
+    expect = ~s.fallback & (twist > 10)
+    assert expect.sum() > 10                                  # the test is exercised on this pair
+    s10, t10 = paired_frames(v, w, f, ref, max_twist=10)
+    assert np.array_equal(s10.fallback, s.fallback | expect) and np.array_equal(t10.fallback, s10.fallback)
+    for got, plain, edge in ((s10, s, es), (t10, t, et)):
+        assert (got.reason[expect] == fr.REASON_FORCED).all()
+        assert np.array_equal(got.reason[~expect], plain.reason[~expect])
+        assert np.array_equal(got.frames[~expect], plain.frames[~expect])
+        assert np.abs(got.frames[expect] - edge.frames[expect]).max() < 1e-12   # same normals, J = t
+        check_frames(got.frames)
+    s180, _ = paired_frames(v, w, f, ref, max_twist=180)
+    assert np.array_equal(s180.frames, s.frames)
+    for bad in (-1, 181, float("nan")):
+        with pytest.raises(ValueError, match="max_twist"):
+            paired_frames(v, w, f, ref, max_twist=bad)
+
+
 def test_vertex_ids_select_rows(ict):
     v, f, ref = ict
     ids = np.array([5, 100, 7000])

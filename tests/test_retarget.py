@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from warpwave import Hierarchy, Retargeter, subdivide
+from warpwave import Hierarchy, Retargeter, build_plan, subdivide
 from warpwave.frames import principal_frames
 
 
@@ -209,3 +209,26 @@ def test_linear_operator_equals_the_lifted_path(patch):
     assert op.shape == (3 * vn, 3 * vn)
     for x in frames[:3]:
         np.testing.assert_allclose((op @ x.reshape(-1) + offset).reshape(vn, 3), r.retarget(x), rtol=0, atol=1e-11)
+
+
+@pytest.mark.parametrize("details", ["global", "local"])
+def test_build_plan_alone_is_the_retargeters_plan(sphere, details):
+    """build_plan is the Retargeter's whole precomputation: the same maps bit for bit; each map is
+    s R_T R_S^T (so M M^T = s^2 I to float64 rounding, 1e-12), the identity from identity_from on."""
+    h, fine, frames = sphere
+    target = 1.3 * fine + 0.05 * np.sin(4 * fine)
+    plan = build_plan(h, fine, target, scale="length", frames="principal", details=details,
+                      lifting="lounsbery", disk=1, max_twist=10)
+    r = Retargeter(h, fine, target, details=details)
+    assert np.array_equal(plan.coefficient_maps, r.plan.coefficient_maps)
+    assert plan.scale == r.scale and np.array_equal(plan.fallback0, r.fallback0)
+    assert np.array_equal(plan.source_frames0, r.source_frames0)
+    assert plan.identity_from == (h.num_vertices(0) if details == "global" else h.num_vertices())
+    m = plan.coefficient_maps
+    k = plan.identity_from
+    gram = np.einsum("vab,vcb->vac", m[:k], m[:k])
+    assert np.abs(gram - plan.scale ** 2 * np.eye(3)).max() < 1e-12
+    assert np.array_equal(m[k:], np.broadcast_to(np.eye(3), m[k:].shape))
+    with pytest.raises(ValueError, match="details"):
+        build_plan(h, fine, target, scale="length", frames="principal", details="world", lifting="lounsbery",
+                   disk=1, max_twist=10)

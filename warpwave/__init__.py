@@ -24,6 +24,7 @@ _EXPORTS = {
     "LocalFrames": "frames",
     "Retargeter": "retarget",
     "RetargetPlan": "retarget",
+    "build_plan": "retarget",
     "remesh": "remesher",
     "read_mesh": "io",
     "write_mesh": "io",

@@ -26,7 +26,7 @@ from .mesh import validate_faces, validate_vertices
 
 __all__ = ["vertex_normals", "principal_frames", "consistent_frames", "paired_frames",
            "PrincipalFrames", "LocalFrames",
-           "UMBILIC_TOL", "FLAT_TOL", "AXIS_TOL", "SPAN_TOL", "TANGENT_TOL",
+           "UMBILIC_TOL", "FLAT_TOL", "AXIS_TOL", "SPAN_TOL", "TANGENT_TOL", "DEFAULT_MAX_TWIST",
            "REASON_PRINCIPAL", "REASON_DEGENERATE", "REASON_FLAT", "REASON_UMBILIC", "REASON_AMBIGUOUS",
            "REASON_FORCED", "REASON_EDGE_MODE"]
 
@@ -57,6 +57,13 @@ SPAN_TOL = 1e-2
 #: A reference neighbour whose tangent projection is shorter than this fraction of the edge (the edge
 #: is within ~3 degrees of the normal) gives no usable direction; the next neighbour is tried.
 TANGENT_TOL = 0.05
+#: Degrees; :func:`paired_frames` with ``max_twist``: where the principal axes picked on source and target
+#: turn by more than this relative to the shared reference tangent, both use the edge frame. Measured on
+#: the ICT face (157 base vertices) against 2.5x identity modes 0 and 1: without the test a few
+#: mouth-corner vertices twisted by 35-75 degrees and rotated the smile there by as much (max error 105%
+#: of the largest displacement against ICT's linear transfer); with 30 or 15 degrees 39% / 32% remained
+#: on mode 1; with 10 the max was 15% for smile, frown and jaw open.
+DEFAULT_MAX_TWIST = 10.0
 
 # --- fallback reason codes (int8), see LocalFrames.reason ---------------------------------------------
 REASON_PRINCIPAL = 0   # principal frame used
@@ -496,27 +503,40 @@ def _consistent(vertices, faces, reference, mode, umbilic_tol, flat_tol, axis_to
 
 
 def paired_frames(source_vertices, target_vertices, faces, reference, mode: str = "principal",
-                  umbilic_tol: float = UMBILIC_TOL, **kwargs) -> tuple[LocalFrames, LocalFrames]:
+                  umbilic_tol: float = UMBILIC_TOL, *, max_twist: float | None = None,
+                  **kwargs) -> tuple[LocalFrames, LocalFrames]:
     """:func:`consistent_frames` of a source and a target mesh with shared ``faces``, with the edge
     fallback taken wherever **either** mesh needs it, so the two never use different kinds of frame at
     the same vertex. Keyword arguments are passed on (``flat_tol``, ``axis_tol``, ``force_edge``,
     ``vertex_ids``, ``weighting``, ``method``). Returns ``(source LocalFrames, target LocalFrames)``; both have the
     same ``fallback``; ``reason`` is each mesh's own (or ``REASON_FORCED`` where only the other needed it).
+
+    ``max_twist`` (degrees in [0, 180], or None for no such test; principal mode only): a vertex also
+    takes the edge frame on both meshes (``REASON_FORCED``) where the principal axes picked on source
+    and target sit at angles to the reference tangent that differ by more than ``max_twist``: the axes
+    then follow different features of the two faces (see :data:`DEFAULT_MAX_TWIST`). The edge frames
+    come from the same pass (same normals and reference tangents), so the test costs no second
+    principal-curvature pass.
     """
     opts = _paired_options(kwargs, "paired_frames")
-    return _paired(source_vertices, target_vertices, faces, reference, mode, umbilic_tol, opts)[:2]
+    if max_twist is not None and not (np.isfinite(max_twist) and 0 <= max_twist <= 180):
+        raise ValueError(f"max_twist must be an angle in degrees within [0, 180], got {max_twist!r}")
+    src, tgt, t_src, t_tgt = _paired(source_vertices, target_vertices, faces, reference, mode, umbilic_tol,
+                                     opts)
+    if max_twist is None or mode == "edge":
+        return src, tgt
+    twist = _twist(src.frames, t_src) - _twist(tgt.frames, t_tgt)
+    disagree = np.abs(np.angle(np.exp(1j * twist))) > np.radians(max_twist)
+    if not disagree.any():
+        return src, tgt
+    return _force(src, t_src, disagree), _force(tgt, t_tgt, disagree)
 
 
-def paired_frames_and_edge_frames(source_vertices, target_vertices, faces, reference,
-                                  umbilic_tol: float = UMBILIC_TOL, **kwargs):
-    """:func:`paired_frames` in principal mode, plus the edge-mode frames ``(n, 3, 3)`` of both meshes
-    (what ``mode="edge"`` returns as ``.frames``: the same normals and reference tangents), from one
-    pass per mesh. Returns ``(source LocalFrames, target LocalFrames, source edge frames, target edge
-    frames)``. Keyword arguments as for :func:`paired_frames`."""
-    opts = _paired_options(kwargs, "paired_frames_and_edge_frames")
-    src, tgt, t_src, t_tgt = _paired(source_vertices, target_vertices, faces, reference, "principal",
-                                     umbilic_tol, opts)
-    return src, tgt, _assemble(src.frames[:, :, 0], t_src), _assemble(tgt.frames[:, :, 0], t_tgt)
+def _twist(frames: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Signed angle (radians) about the normal from the reference tangent ``t`` (n, 3) to the frame's J
+    (frames (n, 3, 3), columns (N, J, K)), (n,)."""
+    n, j = frames[:, :, 0], frames[:, :, 1]
+    return np.arctan2(np.einsum("ij,ij->i", np.cross(t, j), n), np.einsum("ij,ij->i", t, j))
 
 
 def _paired_options(kwargs: dict, who: str) -> dict:

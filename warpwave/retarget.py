@@ -33,17 +33,17 @@ target by :func:`warpwave.frames.consistent_frames`, with the first one-ring nei
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Iterable, Iterator
 
 import numpy as np
 
-from .frames import REASON_FORCED, LocalFrames, paired_frames, paired_frames_and_edge_frames
+from .frames import DEFAULT_MAX_TWIST, LocalFrames, paired_frames
 from .hierarchy import Hierarchy
 from .mesh import check_vertex_shape, face_areas, validate_vertices
 from .wavelets import WaveletTransform
 
-__all__ = ["Retargeter", "RetargetPlan", "base_area"]
+__all__ = ["Retargeter", "RetargetPlan", "build_plan", "base_area"]
 
 # Frames per chunk in retarget(): the reference path holds about 6 arrays of (chunk, Vn, 3) float64
 # at once, each at most DEFAULT_CHUNK_BYTES, so its working memory beyond the caller's input and
@@ -63,6 +63,11 @@ class RetargetPlan:
     identity_from : coefficients ``i >= identity_from`` have ``M_i = I`` (V0 for global details, Vn
         for local), so a backend may skip them.
     source_neutral, target_neutral : (Vn, 3).
+    scale : the factor ``s`` in the maps (float; 1.0 for a plan assembled by hand).
+    source_frames0, target_frames0 : (V0, 3, 3) base frames, columns (N, J, K), or None.
+    fallback0 : (V0,) bool, base vertices that use the edge frame on both faces, or None.
+    transform : the :class:`~warpwave.WaveletTransform` whose filters ``prediction`` / ``update`` are
+        (the reference path runs its column-layout lifting), or None.
     """
 
     prediction: list
@@ -71,12 +76,11 @@ class RetargetPlan:
     identity_from: int
     source_neutral: np.ndarray
     target_neutral: np.ndarray
-
-
-def _twist(frames: np.ndarray, edge_frames: np.ndarray) -> np.ndarray:
-    """Signed angle (radians) about the normal from the edge tangent J_e to the frame's J, (n,)."""
-    n, j, je = edge_frames[:, :, 0], frames[:, :, 1], edge_frames[:, :, 1]
-    return np.arctan2(np.einsum("ij,ij->i", np.cross(je, j), n), np.einsum("ij,ij->i", je, j))
+    scale: float = 1.0
+    source_frames0: np.ndarray | None = None
+    target_frames0: np.ndarray | None = None
+    fallback0: np.ndarray | None = None
+    transform: WaveletTransform | None = field(default=None, repr=False, compare=False)
 
 
 def base_area(vertices0: np.ndarray, faces0: np.ndarray) -> float:
@@ -84,13 +88,104 @@ def base_area(vertices0: np.ndarray, faces0: np.ndarray) -> float:
     return float(face_areas(vertices0, faces0).sum())
 
 
-def _edge_where(principal: LocalFrames, edge_frames: np.ndarray, mask: np.ndarray) -> LocalFrames:
-    """``principal`` with the edge frame (n, 3, 3) also at ``mask`` vertices (reason REASON_FORCED there),
-    as :func:`~warpwave.frames.paired_frames` with ``force_edge`` gives; both from one mesh and one call."""
-    extra = mask & ~principal.fallback
-    return LocalFrames(np.where(extra[:, None, None], edge_frames, principal.frames),
-                       principal.fallback | mask,
-                       np.where(extra, REASON_FORCED, principal.reason).astype(np.int8))
+def build_plan(hierarchy: Hierarchy, source_neutral, target_neutral, *, scale="length", frames="principal",
+               details="global", lifting="lounsbery", disk=1, max_twist: float = DEFAULT_MAX_TWIST,
+               transform: WaveletTransform | None = None) -> RetargetPlan:
+    """The retargeting map of one (source, target) pair as a :class:`RetargetPlan` (float64).
+
+    hierarchy : Hierarchy shared by source and target; source_neutral, target_neutral : (Vn, 3) float.
+    scale, frames, details, lifting, disk, max_twist : as for :class:`Retargeter`.
+    transform : a :class:`~warpwave.WaveletTransform` of ``hierarchy`` to reuse (its ``lifting`` and
+        ``disk`` then win), or None to build one.
+
+    Steps: analyse both neutrals and rebuild each level from their own coefficients; the scale from the
+    two base meshes' areas; paired frames on the base meshes (and, for local details, on every level's
+    new vertices); the maps ``M_i = s R_T,i R_S,i^T``. Raises ValueError naming the bad argument before
+    any long work.
+    """
+    if not isinstance(hierarchy, Hierarchy):
+        raise ValueError(f"h must be a warpwave.Hierarchy, got {type(hierarchy).__name__}")
+    if frames not in ("principal", "edge"):
+        raise ValueError(f"frames must be 'principal' or 'edge', got {frames!r}")
+    if details not in ("global", "local"):
+        raise ValueError(f"details must be 'global' or 'local', got {details!r}")
+    h = hierarchy
+    vn = h.num_vertices()
+    s0 = validate_vertices(source_neutral, vn, "source_neutral", batch=False)
+    t0 = validate_vertices(target_neutral, vn, "target_neutral", batch=False)
+    twist = float(max_twist)
+    if not (0 <= twist <= 180):
+        raise ValueError(f"max_twist must be an angle in degrees within [0, 180], got {max_twist!r}")
+    if transform is None:
+        transform = WaveletTransform(h, lifting=lifting, disk=disk)
+
+    src_levels = neutral_levels(transform, s0)
+    tgt_levels = neutral_levels(transform, t0)
+    faces0 = h.faces(0)
+    s = _scale_factor(scale, base_area(src_levels[0], faces0), base_area(tgt_levels[0], faces0))
+
+    # Base frames on the two level-0 meshes.
+    src0, tgt0 = level_frames(h, src_levels[0], tgt_levels[0], 0, frames, max_twist=twist)
+    maps = np.broadcast_to(np.eye(3), (vn, 3, 3)).copy()
+    v0 = h.num_vertices(0)
+    maps[:v0] = s * np.einsum("vab,vcb->vac", tgt0.frames, src0.frames)
+    identity_from = v0
+    if details == "local":
+        for j in range(h.levels):
+            lo, hi = h.num_vertices(j), h.num_vertices(j + 1)
+            fs, ft = level_frames(h, src_levels[j + 1], tgt_levels[j + 1], j + 1, frames, lo, max_twist=twist)
+            maps[lo:hi] = s * np.einsum("vab,vcb->vac", ft.frames, fs.frames)
+        identity_from = vn
+    return RetargetPlan(
+        prediction=[transform.prediction(j) for j in range(h.levels)],
+        update=[transform.update(j) for j in range(h.levels)],
+        coefficient_maps=maps, identity_from=identity_from, source_neutral=s0, target_neutral=t0,
+        scale=s, source_frames0=src0.frames, target_frames0=tgt0.frames, fallback0=src0.fallback.copy(),
+        transform=transform)
+
+
+def _scale_factor(scale, area_s: float, area_t: float) -> float:
+    """The factor ``s`` from the ``scale`` argument and the two base areas (see :class:`Retargeter`)."""
+    if not (area_s > 0 and area_t > 0):
+        raise ValueError(f"base mesh area must be positive (source {area_s}, target {area_t})")
+    if isinstance(scale, str):
+        if scale == "length":
+            return float(np.sqrt(area_t / area_s))
+        if scale == "area":
+            return float(area_t / area_s)
+        raise ValueError(f"scale must be 'length', 'area' or a positive number, got {scale!r}")
+    s = float(scale)
+    if not (np.isfinite(s) and s > 0):
+        raise ValueError(f"scale must be a positive finite number, got {scale!r}")
+    return s
+
+
+def neutral_levels(transform: WaveletTransform, x: np.ndarray) -> list[np.ndarray]:
+    """Positions of every level j = 0..n, each (V_j, 3) float64, rebuilt from the (Vn, 3) neutral's own
+    coefficients.
+
+    One synthesis step per level, ``old = V^j - alpha d``, ``new = N old + d`` (``P V^j + Q d``
+    without assembling the filters)."""
+    coarse, details = transform.analyze(x)
+    levels = [coarse]
+    for j in range(transform.hierarchy.levels):
+        old = levels[-1] - transform.update(j) @ details[j]
+        levels.append(np.vstack([old, transform.prediction(j) @ old + details[j]]))
+    return levels
+
+
+def level_frames(h: Hierarchy, source, target, j: int, mode: str, first: int = 0, *,
+                 max_twist: float = DEFAULT_MAX_TWIST) -> tuple[LocalFrames, LocalFrames]:
+    """Paired consistent frames of level j ((V_j, 3) source and target positions) at vertices
+    ``first..V_j-1``; the canonical reference of each vertex is its first one-ring neighbour
+    (connectivity only, so the same on both faces). In principal mode the ``max_twist`` test of
+    :func:`~warpwave.frames.paired_frames` applies (:data:`~warpwave.frames.DEFAULT_MAX_TWIST` says
+    why 10 degrees)."""
+    topo = h.topology(j)
+    ids = np.arange(first, topo.num_vertices)
+    reference = topo.ring[topo.ring_ptr[ids]].astype(np.int64)
+    return paired_frames(source, target, topo.faces, reference, mode=mode, vertex_ids=ids,
+                         max_twist=None if mode == "edge" else max_twist)
 
 
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
@@ -158,112 +253,30 @@ class Retargeter:
 
     def __init__(self, h: Hierarchy, source_neutral, target_neutral, *, scale="length", frames="principal",
                  details="global", lifting="lounsbery", disk=1, backend="scipy", device=None,
-                 chunk_frames: int | None = None, max_twist: float = 10.0):
-        if not isinstance(h, Hierarchy):
-            raise ValueError(f"h must be a warpwave.Hierarchy, got {type(h).__name__}")
-        if frames not in ("principal", "edge"):
-            raise ValueError(f"frames must be 'principal' or 'edge', got {frames!r}")
-        if details not in ("global", "local"):
-            raise ValueError(f"details must be 'global' or 'local', got {details!r}")
+                 chunk_frames: int | None = None, max_twist: float = DEFAULT_MAX_TWIST):
         if backend not in ("scipy", "warp"):
             raise ValueError(f"backend must be 'scipy' or 'warp', got {backend!r}")
-        vn = h.num_vertices()
-        s0 = validate_vertices(source_neutral, vn, "source_neutral", batch=False)
-        t0 = validate_vertices(target_neutral, vn, "target_neutral", batch=False)
+        if chunk_frames is not None and (isinstance(chunk_frames, bool) or not isinstance(
+                chunk_frames, (int, np.integer)) or chunk_frames < 1):
+            # A step < 1 would leave retarget()'s output uninitialised (range(0, F, -1) is empty).
+            raise ValueError(f"chunk_frames must be None or an integer >= 1, got {chunk_frames!r}")
+        self.plan = build_plan(h, source_neutral, target_neutral, scale=scale, frames=frames,
+                               details=details, lifting=lifting, disk=disk, max_twist=max_twist)
         self.hierarchy = h
         self.frames_mode = frames
         self.details_mode = details
         self.backend = backend
         self.max_twist = float(max_twist)
-        if not (0 <= self.max_twist <= 180):
-            raise ValueError(f"max_twist must be an angle in degrees within [0, 180], got {max_twist!r}")
-        self.transform = WaveletTransform(h, lifting=lifting, disk=disk)
-        if chunk_frames is not None and (isinstance(chunk_frames, bool) or not isinstance(
-                chunk_frames, (int, np.integer)) or chunk_frames < 1):
-            # A step < 1 would leave retarget()'s output uninitialised (range(0, F, -1) is empty).
-            raise ValueError(f"chunk_frames must be None or an integer >= 1, got {chunk_frames!r}")
+        self.transform = self.plan.transform
+        self.scale = self.plan.scale
+        self.source_frames0, self.target_frames0 = self.plan.source_frames0, self.plan.target_frames0
+        self.fallback0 = self.plan.fallback0
         self.chunk_frames = int(chunk_frames) if chunk_frames is not None else \
-            max(1, DEFAULT_CHUNK_BYTES // (24 * vn))
-
-        src_levels = self._neutral_levels(s0)
-        tgt_levels = self._neutral_levels(t0)
-        faces0 = h.faces(0)
-        area_s, area_t = base_area(src_levels[0], faces0), base_area(tgt_levels[0], faces0)
-        if not (area_s > 0 and area_t > 0):
-            raise ValueError(f"base mesh area must be positive (source {area_s}, target {area_t})")
-        if isinstance(scale, str):
-            if scale == "length":
-                self.scale = float(np.sqrt(area_t / area_s))
-            elif scale == "area":
-                self.scale = float(area_t / area_s)
-            else:
-                raise ValueError(f"scale must be 'length', 'area' or a positive number, got {scale!r}")
-        else:
-            self.scale = float(scale)
-            if not (np.isfinite(self.scale) and self.scale > 0):
-                raise ValueError(f"scale must be a positive finite number, got {scale!r}")
-
-        # Base frames on the two level-0 meshes.
-        src0, tgt0 = self._frames(src_levels[0], tgt_levels[0], 0, frames)
-        self.source_frames0, self.target_frames0 = src0.frames, tgt0.frames
-        self.fallback0 = src0.fallback.copy()
-        maps = np.broadcast_to(np.eye(3), (vn, 3, 3)).copy()
-        v0 = h.num_vertices(0)
-        maps[:v0] = self.scale * np.einsum("vab,vcb->vac", self.target_frames0, self.source_frames0)
-        identity_from = v0
-        if details == "local":
-            for j in range(h.levels):
-                lo, hi = h.num_vertices(j), h.num_vertices(j + 1)
-                fs, ft = self._frames(src_levels[j + 1], tgt_levels[j + 1], j + 1, frames, lo)
-                maps[lo:hi] = self.scale * np.einsum("vab,vcb->vac", ft.frames, fs.frames)
-            identity_from = vn
-        self.plan = RetargetPlan(
-            prediction=[self.transform.prediction(j) for j in range(h.levels)],
-            update=[self.transform.update(j) for j in range(h.levels)],
-            coefficient_maps=maps, identity_from=identity_from, source_neutral=s0, target_neutral=t0)
+            max(1, DEFAULT_CHUNK_BYTES // (24 * h.num_vertices()))
         self._warp = None
         if backend == "warp":
             from .warp_backend import WarpRetargetPipeline
             self._warp = WarpRetargetPipeline.from_plan(self.plan, device=device)
-
-    # -- precomputation -------------------------------------------------------------------------
-    def _neutral_levels(self, x: np.ndarray) -> list[np.ndarray]:
-        """Positions of every level j = 0..n rebuilt from the neutral's own coefficients.
-
-        One synthesis step per level, ``old = V^j - alpha d``, ``new = N old + d`` (``P V^j + Q d``
-        without assembling the filters)."""
-        coarse, details = self.transform.analyze(x)
-        levels = [coarse]
-        for j in range(self.hierarchy.levels):
-            old = levels[-1] - self.transform.update(j) @ details[j]
-            levels.append(np.vstack([old, self.transform.prediction(j) @ old + details[j]]))
-        return levels
-
-    def _frames(self, source, target, j, mode, first=0):
-        """Paired consistent frames of level j at vertices ``first..V_j-1``; the canonical reference of
-        each vertex is its first one-ring neighbour (connectivity only, so the same on both faces).
-
-        In principal mode a vertex also falls back to the edge frame on both faces where the principal
-        axis picked on the source and on the target sit at angles to the edge tangent that differ by
-        more than ``max_twist``: the axes then follow different features of the two faces. Measured on
-        the ICT face (157 base vertices) against 2.5x identity modes 0 and 1: without this check a few
-        mouth-corner vertices twisted by 35-75 degrees and rotated the smile there by as much (max error
-        105% of the largest displacement against ICT's linear transfer); with 30 or 15 degrees 39% / 32%
-        remained on mode 1; with 10 (the default) the max was 15% for smile, frown and jaw open."""
-        topo = self.hierarchy.topology(j)
-        ids = np.arange(first, topo.num_vertices)
-        reference = topo.ring[topo.ring_ptr[ids]].astype(np.int64)
-        kw = dict(vertex_ids=ids)
-        if mode == "edge":
-            return paired_frames(source, target, topo.faces, reference, mode="edge", **kw)
-        ps, pt, es, et = paired_frames_and_edge_frames(source, target, topo.faces, reference, **kw)
-        twist = _twist(ps.frames, es) - _twist(pt.frames, et)
-        disagree = np.abs(np.angle(np.exp(1j * twist))) > np.radians(self.max_twist)
-        if not disagree.any():
-            return ps, pt
-        # The edge frames are already at hand (same normals and reference tangents as the principal
-        # ones), so the forced fallback needs no second principal-curvature pass.
-        return _edge_where(ps, es, disagree), _edge_where(pt, et, disagree)
 
     # -- application ----------------------------------------------------------------------------
     def retarget(self, source_frames):
