@@ -715,3 +715,44 @@ def test_format_bytes():
     assert format_bytes(112_900_000_000) == "113 GB"
     assert format_bytes(1_500_000) == "1.5 MB"
     assert wio.detect_format("x.USDC") == "usd"
+
+
+# ---------------------------------------------------------------------------------------------- format table
+def test_format_table_is_the_union_of_the_modules_declarations():
+    """Every format module's declared row is in the table once, every extension names one format, and
+    detect_format reads the table (a format added to a module's FORMATS is found by extension)."""
+    from warpwave.io import animation, gltf, mdd, npy, pc2, sequence, usd
+    declared = [spec for m in (pc2, mdd, npy, usd, gltf, sequence) for spec in m.FORMATS]
+    assert [s.name for s in declared] == list(wio.ANIMATION_FORMATS)
+    assert all(animation.FORMATS[s.name] is s for s in declared)
+    exts = [e for s in declared for e in s.extensions]
+    assert len(exts) == len(set(exts))
+    for spec in declared:
+        for ext in spec.extensions:
+            assert wio.detect_format("x" + ext.upper()) == spec.name
+            assert ext.islower() and ext.startswith(".")
+    assert {s.name for s in declared if s.float32_only} == {"pc2", "mdd", "usd", "glb"}
+
+
+@pytest.mark.parametrize("name", ["pc2", "mdd", "npy", "npz", "glb", "obj", "ply"])
+def test_each_row_decides_the_stored_dtype(tmp_path, name):
+    """A float64 animation through every format: float32-only rows store float32 (to float32
+    rounding, 1e-6 of the values' scale of 1), keeps_dtype rows keep float64 exactly, and a second
+    float32 chunk is cast to the dtype the first chunk fixed."""
+    spec = wio.animation.FORMATS[name]
+    rng = np.random.default_rng(3)
+    frames = rng.standard_normal((3, 4, 3))
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    path = tmp_path / (f"f_####{spec.extensions[0]}" if spec.sequence_writer else "a" + spec.extensions[0])
+    with AnimationWriter(path, 4, faces=faces) as w:
+        w.write(frames[:2])
+        w.write(frames[2:].astype(np.float32))
+    back = read_animation(path)
+    assert back.shape == frames.shape
+    if spec.float32_only:
+        assert back.dtype == np.float32 and np.abs(back - frames).max() < 1e-6
+    elif spec.keeps_dtype:
+        assert back.dtype == np.float64 and np.array_equal(back[:2], frames[:2])
+        assert np.array_equal(back[2:], frames[2:].astype(np.float32).astype(np.float64))
+    else:
+        assert np.abs(back - frames).max() < 1e-6          # OBJ/PLY text or binary at >= float32 precision

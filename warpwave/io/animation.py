@@ -32,26 +32,27 @@ import weakref
 
 import numpy as np
 
+from . import gltf, mdd, npy, pc2, sequence, usd
 from .atomic import AtomicFile
 from .base import AnimationReader, check_frames, to_float32
 from .errors import AnimationFileError
-from .gltf import GltfReader, GltfWriter
-from .mdd import MddReader, MddWriter
-from .npy import NpyReader, NpyWriter, NpzReader, NpzWriter
-from .pc2 import Pc2Reader, Pc2Writer
-from .sequence import MeshFrameWriter, SequenceReader, SequenceWriter, is_glob, is_pattern
-from .usd import UsdReader, UsdWriter
+from .sequence import is_glob, is_pattern
+from .spec import AnimationFormat
 
 __all__ = ["open_animation", "read_animation", "write_animation", "AnimationWriter", "detect_format",
-           "ANIMATION_FORMATS"]
+           "ANIMATION_FORMATS", "FORMATS"]
 
-ANIMATION_FORMATS = ("pc2", "mdd", "npy", "npz", "usd", "glb", "obj", "ply")
-_EXT = {".pc2": "pc2", ".mdd": "mdd", ".npy": "npy", ".npz": "npz", ".usd": "usd", ".usda": "usd",
-        ".usdc": "usd", ".glb": "glb", ".obj": "obj", ".ply": "ply"}
-_ALIASES = {"usda": "usd", "usdc": "usd"}
-_FLOAT32_FORMATS = ("pc2", "mdd", "usd", "glb")  # formats that store float32 only
-_GLTF_TEXT = ("text glTF (.gltf) is not supported: only binary glTF (.glb, one file with the buffer inside) "
-              "is written and read; use a .glb name")
+# One row per format, declared in the format's own module (warpwave.io.spec); the order is the order
+# of ANIMATION_FORMATS and of the extensions in error messages.
+_FORMAT_MODULES = (pc2, mdd, npy, usd, gltf, sequence)
+#: format name -> :class:`~warpwave.io.spec.AnimationFormat`.
+FORMATS: dict[str, AnimationFormat] = {spec.name: spec for module in _FORMAT_MODULES for spec in module.FORMATS}
+ANIMATION_FORMATS = tuple(FORMATS)
+_EXT = {ext: spec.name for spec in FORMATS.values() for ext in spec.extensions}
+_ALIASES = {ext.lstrip("."): spec.name for spec in FORMATS.values() for ext in spec.extensions[1:]}
+_REFUSED = {ext: message for spec in FORMATS.values() for ext, message in spec.refused}
+_FILE_EXTENSIONS = ", ".join("/".join(s.extensions) for s in FORMATS.values() if s.sequence_writer is None)
+_FRAME_FILE_EXTENSIONS = tuple(e for s in FORMATS.values() if s.sequence_writer is not None for e in s.extensions)
 
 
 def detect_format(path, format: str | None = None) -> str:
@@ -63,20 +64,20 @@ def detect_format(path, format: str | None = None) -> str:
     p = os.fspath(path)
     if format is not None:
         f = _ALIASES.get(str(format).lower().lstrip("."), str(format).lower().lstrip("."))
-        if f == "gltf":
-            raise AnimationFileError(p, _GLTF_TEXT)
-        if f not in ANIMATION_FORMATS:
+        if "." + f in _REFUSED:
+            raise AnimationFileError(p, _REFUSED["." + f])
+        if f not in FORMATS:
             raise AnimationFileError(p, f"unknown animation format {format!r}; known: {', '.join(ANIMATION_FORMATS)}")
         return f
     ext = os.path.splitext(p)[1].lower()
     if ext in _EXT:
         return _EXT[ext]
-    if ext == ".gltf":
-        raise AnimationFileError(p, _GLTF_TEXT)
+    if ext in _REFUSED:
+        raise AnimationFileError(p, _REFUSED[ext])
     if os.path.isdir(p) or is_glob(p) or is_pattern(p):
         return "obj"  # a folder: SequenceReader finds out whether it holds .obj or .ply files
-    raise AnimationFileError(p, f"unknown animation format {ext or '(no extension)'!r}; use .pc2, .mdd, .npy, "
-                                ".npz, .usd/.usda/.usdc, .glb, or a folder / pattern of .obj or .ply files")
+    raise AnimationFileError(p, f"unknown animation format {ext or '(no extension)'!r}; use {_FILE_EXTENSIONS}, "
+                                f"or a folder / pattern of {' or '.join(_FRAME_FILE_EXTENSIONS)} files")
 
 
 def open_animation(path, *, format: str | None = None, key: str | None = None,
@@ -86,22 +87,12 @@ def open_animation(path, *, format: str | None = None, key: str | None = None,
     ``iter_chunks(chunk_frames)``. Use it as a context manager (``close()`` releases the file).
 
     ``key``: the array of an ``.npz`` (default ``"frames"`` or its only array). ``prim_path``: the
-    USD prim (default: the first mesh with time-sampled points).
+    USD prim (default: the first mesh with time-sampled points). Options the format does not take are
+    ignored.
     """
-    fmt = detect_format(path, format)
-    if fmt == "pc2":
-        return Pc2Reader(path)
-    if fmt == "mdd":
-        return MddReader(path)
-    if fmt == "npy":
-        return NpyReader(path)
-    if fmt == "npz":
-        return NpzReader(path, key)
-    if fmt == "usd":
-        return UsdReader(path, prim_path)
-    if fmt == "glb":
-        return GltfReader(path)
-    return SequenceReader(path)
+    spec = FORMATS[detect_format(path, format)]
+    given = {"key": key, "prim_path": prim_path}
+    return spec.reader(path, **{name: given[name] for name in spec.reader_options})
 
 
 def read_animation(path, *, format: str | None = None, dtype=None, start: int = 0, stop: int | None = None,
@@ -168,26 +159,26 @@ class AnimationWriter:
             raise AnimationFileError(self.path, f"num_vertices must be positive, got {num_vertices}")
         self.closed = False
         self._fh = self._atomic = None
-        single = (self.format in ("obj", "ply") and not is_pattern(self.path) and not os.path.isdir(self.path)
-                  and os.path.splitext(self.path)[1].lower() in (".obj", ".ply"))
-        if self.format in ("obj", "ply") and not single:
-            self._backend = SequenceWriter(self.path, self.num_vertices, format=self.format, overwrite=overwrite,
-                                           faces=faces, frame_rate=frame_rate, **options)
+        self._spec = spec = FORMATS[self.format]
+        single = (not is_pattern(self.path) and not os.path.isdir(self.path)
+                  and os.path.splitext(self.path)[1].lower() in _FRAME_FILE_EXTENSIONS)
+        if spec.sequence_writer is not None and not single:
+            self._backend = spec.sequence_writer(self.path, self.num_vertices, format=self.format,
+                                                 overwrite=overwrite, faces=faces, frame_rate=frame_rate,
+                                                 **options)
         else:
             if is_pattern(self.path) or os.path.isdir(self.path):
                 raise AnimationFileError(self.path, f"a {self.format} animation is one file; give a file name")
             kwargs = dict(options, frame_rate=frame_rate)
-            if self.format in ("npy", "npz"):
+            if spec.keeps_dtype:
                 kwargs["dtype"] = dtype
-            if self.format in ("usd", "glb", "obj", "ply"):
+            if spec.takes_faces:
                 kwargs["faces"] = faces
-            cls = {"pc2": Pc2Writer, "mdd": MddWriter, "npy": NpyWriter, "npz": NpzWriter, "usd": UsdWriter,
-                   "glb": GltfWriter, "obj": MeshFrameWriter, "ply": MeshFrameWriter}[self.format]
-            self._check_options(cls, options)
+            self._check_options(spec.writer, options)
             self._atomic = AtomicFile(self.path, overwrite)
             try:
                 self._fh = open(self._atomic.tmp, "r+b")
-                self._backend = cls(self._fh, self.path, self.num_vertices, **kwargs)
+                self._backend = spec.writer(self._fh, self.path, self.num_vertices, **kwargs)
             except BaseException:
                 _discard(self._fh, None, self._atomic)
                 raise
@@ -212,11 +203,10 @@ class AnimationWriter:
         if self.closed:
             raise AnimationFileError(self.path, "writer is closed")
         arr = check_frames(self.path, chunk, self.num_vertices, what="chunk")
-        if self.format in _FLOAT32_FORMATS:
+        if self._spec.float32_only:
             arr = to_float32(self.path, arr, self.num_frames)
-        elif self.format in ("npy", "npz"):
-            npy = self._backend._npy if self.format == "npz" else self._backend
-            want = npy.dtype  # None until the first chunk fixes it
+        elif self._spec.keeps_dtype:
+            want = self._backend.dtype  # None until the first chunk fixes it
             if want is not None and want != arr.dtype:
                 arr = to_float32(self.path, arr, self.num_frames) if want == np.float32 else arr.astype(want)
         try:

@@ -56,6 +56,7 @@ import numpy as np
 
 from .base import AnimationReader, SideFileWriter, file_size
 from .errors import AnimationFileError, format_bytes
+from .spec import AnimationFormat
 from .mdd import frame_rate_from_times
 
 __all__ = ["GltfReader", "GltfWriter", "MAX_FRAMES", "DEFAULT_FRAME_RATE"]
@@ -521,3 +522,10 @@ class GltfReader(AnimationReader):
         if self._fh is not None:
             self._fh.close()
             self._fh = None
+
+
+# The row of this format in warpwave.io.animation's format table (see warpwave.io.spec).
+FORMATS = (AnimationFormat(
+    "glb", (".glb",), GltfReader, GltfWriter, float32_only=True, takes_faces=True,
+    refused=((".gltf", "text glTF (.gltf) is not supported: only binary glTF (.glb, one file with the buffer "
+                       "inside) is written and read; use a .glb name"),)),)

@@ -22,6 +22,7 @@ import numpy as np
 
 from .base import MemmapReader, SideFileWriter, check_counts, expect_size, read_bytes, read_point_cache_header
 from .errors import AnimationFileError
+from .spec import AnimationFormat
 
 __all__ = ["MddReader", "MddWriter", "DEFAULT_FRAME_RATE"]
 
@@ -95,3 +96,7 @@ class MddWriter(SideFileWriter):
         with open(self._side_path, "rb") as side:
             shutil.copyfileobj(side, self.fh, 1 << 20)  # 1 MB buffer: memory stays bounded
         self.discard()
+
+
+# The row of this format in warpwave.io.animation's format table (see warpwave.io.spec).
+FORMATS = (AnimationFormat("mdd", (".mdd",), MddReader, MddWriter, float32_only=True),)

@@ -21,6 +21,7 @@ import numpy as np
 
 from .base import AnimationReader, MemmapReader, SideFileWriter, file_size
 from .errors import AnimationFileError, format_bytes
+from .spec import AnimationFormat
 
 __all__ = ["NpyReader", "NpzReader", "NpyWriter", "NpzWriter", "DEFAULT_KEY"]
 
@@ -270,6 +271,11 @@ class NpzWriter(SideFileWriter):
     def num_frames(self):
         return self._npy.num_frames
 
+    @property
+    def dtype(self):
+        """The stored float dtype, None until the first chunk fixes it (see :class:`NpyWriter`)."""
+        return self._npy.dtype
+
     def write(self, chunk: np.ndarray) -> None:
         self._npy.write(chunk)
 
@@ -283,3 +289,8 @@ class NpzWriter(SideFileWriter):
                 with zf.open("frame_rate.npy", "w") as member:
                     np.lib.format.write_array(member, np.array(float(self.frame_rate)), allow_pickle=False)
         self.discard()
+
+
+# The row of this format in warpwave.io.animation's format table (see warpwave.io.spec).
+FORMATS = (AnimationFormat("npy", (".npy",), NpyReader, NpyWriter, keeps_dtype=True),
+           AnimationFormat("npz", (".npz",), NpzReader, NpzWriter, keeps_dtype=True, reader_options=("key",)))

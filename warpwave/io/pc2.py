@@ -21,6 +21,7 @@ import numpy as np
 
 from .base import MemmapReader, check_counts, expect_size, read_point_cache_header
 from .errors import AnimationFileError
+from .spec import AnimationFormat
 
 __all__ = ["Pc2Reader", "Pc2Writer", "SIGNATURE"]
 
@@ -92,3 +93,7 @@ class Pc2Writer:
         self.fh.seek(0)
         self.fh.write(self._header())
         self.fh.seek(0, 2)
+
+
+# The row of this format in warpwave.io.animation's format table (see warpwave.io.spec).
+FORMATS = (AnimationFormat("pc2", (".pc2",), Pc2Reader, Pc2Writer, float32_only=True),)

@@ -26,6 +26,7 @@ import numpy as np
 
 from .base import AnimationReader
 from .errors import AnimationFileError, OutputExistsError
+from .spec import AnimationFormat
 from .obj import obj_text, read_obj_positions
 from .ply import ply_bytes, read_ply_positions
 
@@ -224,3 +225,8 @@ class MeshFrameWriter:
         if self._frame is None:
             raise AnimationFileError(self.path, "no frame was written")
         self.fh.write(obj_text(self._frame, self.faces) if self.ext == ".obj" else ply_bytes(self._frame, self.faces))
+
+
+# The row of this format in warpwave.io.animation's format table (see warpwave.io.spec).
+FORMATS = tuple(AnimationFormat(name, ("." + name,), SequenceReader, MeshFrameWriter, takes_faces=True,
+                                sequence_writer=SequenceWriter) for name in ("obj", "ply"))

@@ -32,6 +32,7 @@ import numpy as np
 
 from .base import AnimationReader, file_size
 from .errors import AnimationFileError
+from .spec import AnimationFormat
 
 __all__ = ["UsdReader", "UsdWriter", "require_pxr"]
 
@@ -261,3 +262,8 @@ class UsdWriter:
             raise AnimationFileError(self.path, f"USD export failed: {_usd_message(e)}") from None
         if not ok:
             raise AnimationFileError(self.path, "USD export failed")
+
+
+# The row of this format in warpwave.io.animation's format table (see warpwave.io.spec).
+FORMATS = (AnimationFormat("usd", (".usd", ".usda", ".usdc"), UsdReader, UsdWriter, float32_only=True,
+                           takes_faces=True, reader_options=("prim_path",)),)
