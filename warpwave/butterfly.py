@@ -82,6 +82,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .checks import check_int
 from .hierarchy import Hierarchy
 from .mesh import MeshTopology, validate_vertices
 
@@ -364,8 +365,7 @@ def subdivide(h: Hierarchy, base_vertices, level: int | None = None, *, backend:
     if backend == "scipy" and device is not None:
         raise ValueError(f"the SciPy backend runs on the host; device must be None, got {device!r}")
     level = h.levels if level is None else level
-    if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or not 0 <= level <= h.levels:
-        raise ValueError(f"level must be an integer in 0..{h.levels}, got {level!r}")
+    level = check_int("level", level, 0, h.levels)
     if backend == "warp" and level > 0:
         from .warp_backend import WarpSubdivision, resolve_device
         dev = resolve_device(device)

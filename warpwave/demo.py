@@ -43,6 +43,8 @@ from typing import Callable
 
 import numpy as np
 
+from .checks import check_int
+
 __all__ = ["EXPRESSIONS", "expression_weights", "source_animation", "rotation_y", "make_targets",
            "linear_transfer_error", "run_demo", "DEFAULT_FRAMES"]
 
@@ -290,9 +292,8 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
     num_frames = int(num_frames)
     if num_frames < 2:
         raise ValueError(f"the demo needs at least 2 frames, got {num_frames}")
-    if isinstance(chunk_frames, bool) or not isinstance(chunk_frames, (int, np.integer)) or chunk_frames < 1:
-        # range(0, F, step < 1) would skip the retarget loop and leave the outputs uninitialised
-        raise ValueError(f"chunk_frames must be an integer >= 1, got {chunk_frames!r}")
+    # range(0, F, step < 1) would skip the retarget loop and leave the outputs uninitialised
+    chunk_frames = check_int("chunk_frames", chunk_frames, 1)
     out_dir = os.fspath(out_dir)
     usd = _usd_available()
     os.makedirs(out_dir, exist_ok=True)

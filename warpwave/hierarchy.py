@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .checks import check_int
 from .mesh import MeshTopology
 
 __all__ = ["Hierarchy"]
@@ -55,10 +56,7 @@ class Hierarchy:
         ``levels < 1``, non-triangles, negative indices, degenerate faces, isolated vertices,
         non-manifold edges or vertices and inconsistently oriented faces (naming the element).
         """
-        if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)):
-            raise ValueError(f"levels must be an integer >= 1, got {levels!r}")
-        if levels < 1:
-            raise ValueError(f"levels must be >= 1, got {levels}")
+        levels = check_int("levels", levels, 1)
         topo = [MeshTopology.from_faces(faces0, name="faces0")]
         faces = [topo[0].faces]
         for j in range(int(levels)):
@@ -101,9 +99,7 @@ class Hierarchy:
         return len(self._faces) - 1
 
     def _check_level(self, j: int, top: int) -> int:
-        if not (0 <= j <= top):
-            raise ValueError(f"level must be in 0..{top}, got {j}")
-        return int(j)
+        return check_int("level", j, 0, top)
 
     def topology(self, j: int) -> MeshTopology:
         """Topology of level ``j`` (0..n)."""

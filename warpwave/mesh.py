@@ -19,6 +19,8 @@ from functools import cached_property
 
 import numpy as np
 
+from .checks import check_finite
+
 __all__ = ["MeshTopology", "validate_faces", "validate_vertices"]
 
 
@@ -82,11 +84,7 @@ def validate_vertices(vertices, num_vertices: int, name: str = "vertices", batch
     holds a NaN or infinity (frames counted from ``first_frame``, for a chunk of a longer batch).
     """
     arr = check_vertex_shape(vertices, num_vertices, name, batch).astype(np.float64, copy=False)
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        idx = np.argwhere(bad)[0]
-        where = f"frame {first_frame + idx[0]}, vertex {idx[1]}" if arr.ndim == 3 else f"vertex {idx[0]}"
-        raise ValueError(f"{name} holds a non-finite value ({arr[tuple(idx)]}) at {where}")
+    check_finite(arr, name, first_frame)
     return arr
 
 

@@ -38,6 +38,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
+from .checks import check_int, first_bad_row, first_bad_value, location
 from .frames import DEFAULT_MAX_TWIST, LocalFrames, paired_frames
 from .hierarchy import Hierarchy
 from .mesh import check_vertex_shape, face_areas, validate_vertices
@@ -195,23 +196,24 @@ def _check_host_frames(x, name: str = "source_frames"):
     """Host (NumPy, list) frames bound for the float32 Warp path: ValueError naming frame and vertex
     for NaN/inf or a value beyond float32's range (it would round to inf), which the kernels would
     otherwise spread silently over the frame. Device arrays (warp, torch, DLPack) pass unchecked;
-    shape and dtype errors are left to the bridge. Checked in blocks of about 1M values."""
+    shape and dtype errors are left to the bridge. Checked in blocks of about 1M values
+    (:func:`warpwave.checks.first_bad_row`)."""
     if not isinstance(x, (np.ndarray, list, tuple)):
         return x
     a = np.asarray(x)
     if a.dtype.kind != "f" or a.ndim not in (2, 3) or a.shape[-1] != 3:
         return a
-    frames = a[None] if a.ndim == 2 else a
-    step = max(1, (1 << 20) // max(1, frames[0].size))
-    for s in range(0, len(frames), step):
-        ok = np.abs(frames[s:s + step]) <= _FLOAT32_MAX          # False for NaN, inf and too large
-        if not ok.all():
-            f, v = (int(i) for i in np.argwhere(~ok.all(axis=-1))[0])
-            value = frames[s + f, v][~ok[f, v]][0]
-            where = f"vertex {v}" if a.ndim == 2 else f"frame {s + f}, vertex {v}"
-            what = "a non-finite value" if not np.isfinite(value) else "a value beyond the float32 range"
-            raise ValueError(f"{name} holds {what} ({value}) at {where} (backend='warp' computes in float32)")
+    index = first_bad_row(a, _outside_float32)
+    if index is not None:
+        value = first_bad_value(a, index, _outside_float32)
+        what = "a non-finite value" if not np.isfinite(value) else "a value beyond the float32 range"
+        raise ValueError(f"{name} holds {what} ({value}) at {location(index)} (backend='warp' computes in float32)")
     return a
+
+
+def _outside_float32(values: np.ndarray) -> np.ndarray:
+    """True for NaN, inf and values that would round to inf in float32."""
+    return ~(np.abs(values) <= _FLOAT32_MAX)
 
 
 class Retargeter:
@@ -256,10 +258,8 @@ class Retargeter:
                  chunk_frames: int | None = None, max_twist: float = DEFAULT_MAX_TWIST):
         if backend not in ("scipy", "warp"):
             raise ValueError(f"backend must be 'scipy' or 'warp', got {backend!r}")
-        if chunk_frames is not None and (isinstance(chunk_frames, bool) or not isinstance(
-                chunk_frames, (int, np.integer)) or chunk_frames < 1):
-            # A step < 1 would leave retarget()'s output uninitialised (range(0, F, -1) is empty).
-            raise ValueError(f"chunk_frames must be None or an integer >= 1, got {chunk_frames!r}")
+        # A step < 1 would leave retarget()'s output uninitialised (range(0, F, -1) is empty).
+        chunk_frames = check_int("chunk_frames", chunk_frames, 1, none_ok=True)
         self.plan = build_plan(h, source_neutral, target_neutral, scale=scale, frames=frames,
                                details=details, lifting=lifting, disk=disk, max_twist=max_twist)
         self.hierarchy = h

@@ -52,6 +52,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .butterfly import butterfly_matrix, prediction_matrix
+from .checks import check_int
 from .hierarchy import Hierarchy
 from .mesh import validate_vertices
 
@@ -279,12 +280,6 @@ def _lounsbery_update(h: Hierarchy, j: int, disk: int, grams: list) -> tuple[sp.
     return _freeze(alpha), truncated, cond
 
 
-def _check_int(name: str, value, lo: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
-    return int(value)
-
-
 # ----------------------------------------------------------------------------------------------------
 
 
@@ -325,8 +320,8 @@ class WaveletTransform:
         self._warp = None
         self.hierarchy = h
         self.lifting = lifting
-        self.disk = _check_int("disk", disk, 0)
-        self.extra_levels = _check_int("extra_levels", extra_levels, 0)
+        self.disk = check_int("disk", disk, 0)
+        self.extra_levels = check_int("extra_levels", extra_levels, 0)
         self.backend = backend
         self.device = device
 
@@ -340,10 +335,7 @@ class WaveletTransform:
         return self.hierarchy.levels
 
     def _level(self, j) -> int:
-        j = _check_int("level", j, 0)
-        if j >= self.levels:
-            raise ValueError(f"level must be in 0..{self.levels - 1}, got {j}")
-        return j
+        return check_int("level", j, 0, self.levels - 1)
 
     # -- operators ---------------------------------------------------------------------------------
 
@@ -355,9 +347,7 @@ class WaveletTransform:
     def gram(self, j: int) -> sp.csr_matrix:
         """G^j, (V_j, V_j) CSR float64: Gram matrix of the level-j scaling functions (j = 0..n) in the
         standard inner product (base triangles of area 1), as approximated with ``extra_levels``."""
-        j = _check_int("level", j, 0)
-        if j > self.levels:
-            raise ValueError(f"level must be in 0..{self.levels}, got {j}")
+        j = check_int("level", j, 0, self.levels)
         return _gram_matrices(self.hierarchy, self.extra_levels)[j]
 
     def _updates(self) -> tuple[list, dict]:

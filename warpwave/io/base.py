@@ -10,9 +10,12 @@ import os
 
 import numpy as np
 
+from ..checks import first_bad_row, first_nonfinite, location
 from .errors import AnimationFileError, format_bytes
 
 __all__ = ["AnimationReader", "MemmapReader", "SideFileWriter", "check_finite", "check_frames", "file_size", "expect_size"]
+
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 def file_size(path) -> int:
@@ -80,12 +83,14 @@ def expect_size(path, actual: int, header: int, frames: int, vertices: int, item
 
 def check_finite(path, chunk: np.ndarray, first_frame: int = 0) -> None:
     """Raise AnimationFileError naming the first frame and vertex of ``chunk`` (k, V, 3) with a NaN/inf."""
-    finite = np.isfinite(chunk)
-    if finite.all():
-        return
-    f, v = (int(i) for i in np.argwhere(~finite.all(axis=-1))[0])
-    xyz = ", ".join(repr(float(c)) for c in chunk[f, v])
-    raise AnimationFileError(path, f"frame {first_frame + f}, vertex {v} is not finite: ({xyz})")
+    index = first_nonfinite(chunk)
+    if index is not None:
+        raise AnimationFileError(path, f"{location(index, first_frame)} is not finite: ({_xyz(chunk[index])})")
+
+
+def _xyz(row: np.ndarray) -> str:
+    """A position as the message quotes it, ``"1.0, nan, 3.0"``."""
+    return ", ".join(repr(float(c)) for c in row)
 
 
 def check_frames(path, frames, num_vertices: int | None = None, what: str = "frames") -> np.ndarray:
@@ -105,11 +110,9 @@ def check_frames(path, frames, num_vertices: int | None = None, what: str = "fra
         raise AnimationFileError(path, f"{what} have {arr.shape[1]} vertices, expected {num_vertices}")
     if arr.dtype not in (np.float32, np.float64):
         arr = arr.astype(np.float64)
-    finite = np.isfinite(arr)
-    if not finite.all():
-        f, v = (int(i) for i in np.argwhere(~finite.all(axis=-1))[0])
-        raise AnimationFileError(path, f"refusing to write: frame {f}, vertex {v} is not finite "
-                                       f"({', '.join(repr(float(c)) for c in arr[f, v])})")
+    index = first_nonfinite(arr)
+    if index is not None:
+        raise AnimationFileError(path, f"refusing to write: {location(index)} is not finite ({_xyz(arr[index])})")
     return arr
 
 
@@ -117,11 +120,10 @@ def to_float32(path, arr: np.ndarray, first_frame: int = 0) -> np.ndarray:
     """Cast to float32 for a float32 format; values beyond float32's range are an error, not inf."""
     if arr.dtype == np.float32:
         return arr
-    big = np.abs(arr) > np.finfo(np.float32).max
-    if big.any():
-        f, v = (int(i) for i in np.argwhere(big.any(axis=-1))[0])
-        raise AnimationFileError(path, f"refusing to write: frame {first_frame + f}, vertex {v} "
-                                       f"({arr[f, v].tolist()}) is outside the float32 range")
+    index = first_bad_row(arr, lambda values: np.abs(values) > _FLOAT32_MAX)
+    if index is not None:
+        raise AnimationFileError(path, f"refusing to write: {location(index, first_frame)} "
+                                       f"({arr[index].tolist()}) is outside the float32 range")
     return arr.astype(np.float32)
 
 
@@ -256,10 +258,9 @@ def check_mesh(path, vertices, faces=None) -> tuple[np.ndarray, np.ndarray | Non
         raise AnimationFileError(path, f"vertices must be a real (V, 3) array, got {v.dtype} {v.shape}")
     if v.dtype not in (np.float32, np.float64):
         v = v.astype(np.float64)
-    bad = ~np.isfinite(v).all(axis=1)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise AnimationFileError(path, f"refusing to write: vertex {i} is not finite {tuple(v[i].tolist())}")
+    index = first_nonfinite(v)
+    if index is not None:
+        raise AnimationFileError(path, f"refusing to write: {location(index)} is not finite {tuple(v[index].tolist())}")
     if faces is None:
         return v, None
     f = np.asarray(faces)

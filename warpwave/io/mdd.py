@@ -20,6 +20,7 @@ import struct
 
 import numpy as np
 
+from ..checks import first_nonfinite
 from .base import MemmapReader, SideFileWriter, check_counts, expect_size, read_bytes, read_point_cache_header
 from .errors import AnimationFileError
 from .spec import AnimationFormat
@@ -38,8 +39,9 @@ def read_header(path) -> dict:
     check_counts(path, frames, points)
     expect_size(path, size, HEADER_SIZE, frames, points, extra=4 * frames)
     times = np.frombuffer(read_bytes(path, HEADER_SIZE + 4 * frames)[HEADER_SIZE:], dtype=">f4")
-    if not np.isfinite(times).all():
-        i = int(np.flatnonzero(~np.isfinite(times))[0])
+    index = first_nonfinite(times)
+    if index is not None:
+        i = index[0]
         raise AnimationFileError(path, f"time of frame {i} is not finite ({float(times[i])!r})")
     return {"num_frames": frames, "num_vertices": points, "times": times.astype(np.float64)}
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..checks import first_nonfinite
 from .atomic import atomic_path
 from .base import check_mesh, read_bytes
 from .errors import AnimationFileError
@@ -74,9 +75,9 @@ def _to_positions(path, flat: list, v_lines: list) -> np.ndarray:
         for k, tok in enumerate(flat):
             _float(path, v_lines[k // 3], tok)
         raise AnimationFileError(path, "unparsable vertex coordinates") from None
-    bad = ~np.isfinite(pos).all(axis=1)
-    if bad.any():
-        v = int(np.flatnonzero(bad)[0])
+    index = first_nonfinite(pos)
+    if index is not None:
+        v = index[0]
         raise AnimationFileError(path, f"line {v_lines[v]}: vertex {v} is not finite {tuple(pos[v].tolist())}")
     if len(pos) == 0:
         raise AnimationFileError(path, "holds no vertices ('v' lines); not an OBJ mesh")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..checks import first_nonfinite, location
 from .atomic import atomic_path
 from .base import check_mesh, read_bytes
 from .errors import AnimationFileError
@@ -260,10 +261,9 @@ def _face_lists(path, elements, got):
 
 def _positions(path, vdict, vdt) -> np.ndarray:
     pos = np.stack([np.asarray(vdict[c], dtype=np.float64) for c in "xyz"], axis=1)
-    bad = ~np.isfinite(pos).all(axis=1)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise AnimationFileError(path, f"vertex {i} is not finite {tuple(pos[i].tolist())}")
+    index = first_nonfinite(pos)
+    if index is not None:
+        raise AnimationFileError(path, f"{location(index)} is not finite {tuple(pos[index].tolist())}")
     if len(pos) == 0:
         raise AnimationFileError(path, "holds no vertices")
     return pos.astype(vdt) if vdt == np.float32 else pos
