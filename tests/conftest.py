@@ -1,7 +1,42 @@
-"""Shared fixtures: the bundled ICT face and one remesh of it per test session (remeshing takes seconds)."""
+"""Shared fixtures: the bundled ICT face and one remesh of it per test session (remeshing takes seconds),
+and the one list of Warp devices that every device test runs on.
+
+Device tests: a test (plain or hypothesis) that takes an argument named ``device`` is run once per
+entry of :func:`warp_test_devices` (as Warp's own tests do with ``get_test_devices()``): ``cpu``,
+then every ``cuda:N`` present; on a machine without a GPU a single ``cuda`` parameter is reported as
+skipped with the reason, so a CPU-only run shows what it did not check.
+"""
+import functools
+
 import pytest
 
+import stage_errors
 from warpwave.data import ict_face
+
+
+@functools.lru_cache(maxsize=None)
+def warp_test_devices() -> tuple:
+    """The Warp devices of this machine as pytest parameters: "cpu", "cuda:0", ..., or "cpu" and a
+    skipped "cuda" where no CUDA device exists. Computed once (``wp.init()`` is the first call)."""
+    import warp as wp
+
+    wp.init()
+    count = wp.get_cuda_device_count()
+    if count:
+        return ("cpu",) + tuple(f"cuda:{i}" for i in range(count))
+    return ("cpu", pytest.param("cuda", marks=pytest.mark.skip(reason="no CUDA device on this machine")))
+
+
+def pytest_generate_tests(metafunc):
+    """Parametrize every test that takes ``device`` over :func:`warp_test_devices`."""
+    if "device" in metafunc.fixturenames:
+        metafunc.parametrize("device", warp_test_devices())
+
+
+def pytest_runtest_setup(item):
+    """Tell the float32 error table (stage_errors.py) which device the test about to run uses."""
+    callspec = getattr(item, "callspec", None)
+    stage_errors.current_device = str(callspec.params.get("device", "cpu")) if callspec else "cpu"
 
 
 @pytest.fixture(scope="session")

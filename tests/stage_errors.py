@@ -9,10 +9,14 @@ import numpy as np
 
 # (stage, device) -> [max abs error, its bound, max error / bound, number of checks]
 WORST: dict = {}
+# the device of the running test (set by conftest.pytest_runtest_setup from its ``device`` parameter)
+current_device = "cpu"
 
 
-def check(got, ref, bound, stage, device="cpu"):
-    """Assert ``max |got - ref| <= bound`` (arrays broadcast; ``got`` may be float32) and record it."""
+def check(got, ref, bound, stage, device=None):
+    """Assert ``max |got - ref| <= bound`` (arrays broadcast; ``got`` may be float32) and record it
+    under ``device`` (default: the running test's device)."""
+    device = current_device if device is None else device
     err = float(np.abs(np.asarray(got, dtype=np.float64) - np.asarray(ref, dtype=np.float64)).max())
     row = WORST.setdefault((stage, str(device)), [0.0, bound, 0.0, 0])
     ratio = err / bound if bound > 0 else (0.0 if err == 0 else np.inf)

@@ -3,16 +3,10 @@ equal the SciPy reference to float32 rounding, on cpu and on every CUDA device p
 import numpy as np
 import pytest
 import trimesh
-import warp as wp
 
 from warpwave import Hierarchy, WaveletTransform, subdivide
 
 from stage_errors import check
-
-_CUDA = wp.get_cuda_device_count()
-DEVICES = ["cpu"] + [f"cuda:{i}" for i in range(_CUDA)] + (
-    [] if _CUDA else [pytest.param("cuda", marks=pytest.mark.skip(reason="no CUDA device"))])
-
 
 @pytest.fixture(scope="module")
 def lumpy():
@@ -29,7 +23,6 @@ def lumpy():
 TOL = 1e-5
 
 
-@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("lifting", ["lounsbery", "lazy"])
 def test_wavelet_transform_warp_equals_scipy(lumpy, device, lifting):
     h, _, frames = lumpy
@@ -46,7 +39,6 @@ def test_wavelet_transform_warp_equals_scipy(lumpy, device, lifting):
         check(fast.synthesize(c_ref, d_ref), x, TOL, f"WaveletTransform.synthesize {lifting}", device)
 
 
-@pytest.mark.parametrize("device", DEVICES)
 def test_subdivide_warp_equals_scipy(lumpy, device):
     h, base, _ = lumpy
     batch = np.stack([base, 2 * base + 1, base[:, ::-1]])
@@ -62,3 +54,19 @@ def test_scipy_backend_refuses_a_device(lumpy):
         WaveletTransform(h, device="cuda")
     with pytest.raises(ValueError, match="device must be None"):
         subdivide(h, lumpy[1], device="cpu")
+
+
+def test_the_device_list_names_every_warp_device():
+    """conftest.warp_test_devices: cpu first, then every CUDA device Warp sees; with none, one skipped
+    'cuda' entry (so CPU-only runs report the GPU checks as skipped, not as absent)."""
+    import warp as wp
+    from conftest import warp_test_devices
+
+    devices = warp_test_devices()
+    names = [d if isinstance(d, str) else d.values[0] for d in devices]
+    assert names[0] == "cpu"
+    count = wp.get_cuda_device_count()
+    if count:
+        assert names[1:] == [f"cuda:{i}" for i in range(count)] and all(isinstance(d, str) for d in devices)
+    else:
+        assert names[1:] == ["cuda"] and devices[1].marks[0].name == "skip"

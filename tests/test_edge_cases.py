@@ -202,16 +202,16 @@ def test_float32_inputs_are_upcast_on_the_reference_path():
     assert Retargeter(h, s0, s0).retarget(np.round(s0 * 100).astype(np.int32)).dtype == np.float64
 
 
-def _warp_retargeter(h, s0, t0):
+def _warp_retargeter(h, s0, t0, device):
     pytest.importorskip("warpwave.warp_backend")
-    return Retargeter(h, s0, t0, backend="warp", device="cpu")
+    return Retargeter(h, s0, t0, backend="warp", device=device)
 
 
-def test_float64_on_the_warp_path_is_rounded_to_float32():
+def test_float64_on_the_warp_path_is_rounded_to_float32(device):
     """Documented (warpwave/warp_backend.py): the Warp path computes in float32; float64 NumPy input is
     rounded to float32 on the way in and the result is float32, equal to passing the rounded input."""
     h, s0 = _small()
-    rt = _warp_retargeter(h, s0, 1.1 * s0)
+    rt = _warp_retargeter(h, s0, 1.1 * s0, device)
     x64 = s0 + np.random.default_rng(0).normal(scale=0.01, size=s0.shape)
     y = rt.retarget(x64)
     assert y.dtype == np.float32
@@ -222,12 +222,12 @@ def test_float64_on_the_warp_path_is_rounded_to_float32():
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, 1e39], ids=["nan", "inf", "beyond-float32"])
-def test_nonfinite_input_on_the_warp_path_is_an_error(bad):
+def test_nonfinite_input_on_the_warp_path_is_an_error(bad, device):
     """The reference path refuses NaN/inf naming frame and vertex; the float32 Warp path must too
     (and refuse float64 values beyond float32's range, which would round to inf) instead of returning
     frames full of NaN."""
     h, s0 = _small()
-    rt = _warp_retargeter(h, s0, 1.1 * s0)
+    rt = _warp_retargeter(h, s0, 1.1 * s0, device)
     x = np.stack([s0, s0, s0])
     x[2, 5, 1] = bad
     with pytest.raises(ValueError, match="frame 2, vertex 5"):

@@ -189,7 +189,7 @@ def test_zero_displacement_gives_target_neutral(mesh, frames, details, scale, se
 
 
 # -------------------------------------------------------------------------------------------------
-# Warp cpu == SciPy
+# Warp (each test device, conftest.warp_test_devices) == SciPy
 
 
 def _warp():
@@ -199,10 +199,10 @@ def _warp():
 class _BridgeWavelets:
     """WaveletTransform-like adapter over the bridge, for while WaveletTransform(backend='warp') is not wired."""
 
-    def __init__(self, ref: WaveletTransform, wb):
+    def __init__(self, ref: WaveletTransform, wb, device):
         h = ref.hierarchy
         self.ww = wb.WarpWavelets([ref.prediction(j) for j in range(h.levels)],
-                                  [ref.update(j) for j in range(h.levels)], device="cpu")
+                                  [ref.update(j) for j in range(h.levels)], device=device)
 
     def analyze(self, x):
         return self.ww.analyze(x)
@@ -211,33 +211,33 @@ class _BridgeWavelets:
         return self.ww.synthesize(c, d)
 
 
-def _warp_transform(h, **kw):
+def _warp_transform(h, device, **kw):
     wb = _warp()
     ref = WaveletTransform(h, **kw)
     try:
-        return ref, WaveletTransform(h, backend="warp", device="cpu", **kw)
+        return ref, WaveletTransform(h, backend="warp", device=device, **kw)
     except NotImplementedError:
-        return ref, _BridgeWavelets(ref, wb)
+        return ref, _BridgeWavelets(ref, wb, device)
 
 
-def _warp_subdivide(h, x):
+def _warp_subdivide(h, x, device):
     wb = _warp()
     try:
-        return subdivide(h, x, backend="warp", device="cpu")
+        return subdivide(h, x, backend="warp", device=device)
     except NotImplementedError:
         return wb.WarpSubdivision([prediction_matrix(h, j) for j in range(h.levels)],
-                                  device="cpu").subdivide(x)
+                                  device=device).subdivide(x)
 
 
 @profile(1.0)
 @given(hierarchies(), st.sampled_from(["lounsbery", "lazy"]), st.integers(0, 3), st.integers(0, 2**32 - 1))
-def test_warp_wavelets_match_scipy(mesh, lifting, frames, seed):
+def test_warp_wavelets_match_scipy(device, mesh, lifting, frames, seed):
     family, h, v0 = mesh
     _note_mesh(family, h)
     _count("warp_wavelets")
     rng = np.random.default_rng(seed)
     x = _geometry(h, v0, rng, frames)
-    ref, fast = _warp_transform(h, lifting=lifting, extra_levels=1)
+    ref, fast = _warp_transform(h, device, lifting=lifting, extra_levels=1)
     c64, d64 = ref.analyze(x)
     c32, d32 = fast.analyze(x)
     tol = REL32 * np.abs(x).max()
@@ -251,20 +251,20 @@ def test_warp_wavelets_match_scipy(mesh, lifting, frames, seed):
 
 @profile(1.0)
 @given(hierarchies(extra_levels=0), st.integers(0, 2), st.integers(0, 2**32 - 1))
-def test_warp_subdivide_matches_scipy(mesh, frames, seed):
+def test_warp_subdivide_matches_scipy(device, mesh, frames, seed):
     family, h, v0 = mesh
     _note_mesh(family, h)
     _count("warp_subdivide")
     rng = np.random.default_rng(seed)
     x = v0 if not frames else v0[None] + rng.normal(scale=0.1, size=(frames,) + v0.shape)
-    fast = np.asarray(_warp_subdivide(h, x))
+    fast = np.asarray(_warp_subdivide(h, x, device))
     ref = subdivide(h, x)
     assert fast.shape == ref.shape and np.abs(fast - ref).max() <= REL32 * np.abs(x).max()
 
 
 @profile(1.0)
 @given(hierarchies(extra_levels=2), st.sampled_from(["global", "local"]), st.integers(0, 2**32 - 1))
-def test_warp_retarget_matches_scipy(mesh, details, seed):
+def test_warp_retarget_matches_scipy(device, mesh, details, seed):
     _warp()
     family, h, v0 = mesh
     _note_mesh(family, h)
@@ -274,7 +274,7 @@ def test_warp_retarget_matches_scipy(mesh, details, seed):
     t0 = 1.3 * s0 @ random_rotation(rng) + rng.normal(size=3)
     anim = s0[None] + rng.normal(scale=0.05, size=(4,) + s0.shape)
     ref = Retargeter(h, s0, t0, details=details).retarget(anim)
-    fast = np.asarray(Retargeter(h, s0, t0, details=details, backend="warp", device="cpu").retarget(anim))
+    fast = np.asarray(Retargeter(h, s0, t0, details=details, backend="warp", device=device).retarget(anim))
     assert fast.dtype == np.float32 and fast.shape == ref.shape
     tol = REL32 * np.abs(ref - t0).max() + 8 * EPS32 * (np.abs(s0).max() + np.abs(t0).max())
     assert np.abs(fast - ref).max() <= tol

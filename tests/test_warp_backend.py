@@ -29,21 +29,6 @@ import stage_errors
 EPS32 = float(np.finfo(np.float32).eps)
 REL = 1e-5
 
-wp.init()
-_CUDA = wp.get_cuda_device_count()
-DEVICES = ["cpu"] + [pytest.param(f"cuda:{i}") for i in range(_CUDA)] + (
-    [] if _CUDA else [pytest.param("cuda", marks=pytest.mark.skip(reason="no CUDA device"))])
-
-
-_CURRENT = {"device": "cpu"}        # the device of the running test, for the error table
-
-
-@pytest.fixture(params=DEVICES)
-def device(request):
-    _CURRENT["device"] = request.param
-    return request.param
-
-
 # -------------------------------------------------------------------------------------------------
 # float64 oracle
 
@@ -174,7 +159,7 @@ def tol(disp, *neutrals):
 def assert_close(got, ref, bound, what):
     """Assert and record (stage_errors.py) the worst error of one stage; " level j" is folded into the
     stage so the table has one row per kernel and device."""
-    stage_errors.check(got, ref, bound, re.sub(r" level \d+$", "", what), _CURRENT["device"])
+    stage_errors.check(got, ref, bound, re.sub(r" level \d+$", "", what))
 
 
 # -------------------------------------------------------------------------------------------------
