@@ -8,18 +8,12 @@ float32 at displacement scale: inputs and outputs round to float32 at coordinate
 """
 import numpy as np
 import pytest
-import warp as wp
 
 import stage_errors
 from warpwave.data import ict_face, ict_shape_names
 
 EPS32 = float(np.finfo(np.float32).eps)
 EXPRESSIONS = [n for n in ict_shape_names() if n != "generic_neutral_mesh" and not n.startswith("identity")]
-
-wp.init()
-_CUDA = wp.get_cuda_device_count()
-DEVICES = ["cpu"] + [f"cuda:{i}" for i in range(_CUDA)] + (
-    [] if _CUDA else [pytest.param("cuda", marks=pytest.mark.skip(reason="no CUDA device"))])
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +41,6 @@ def test_self_retarget_is_exact(ict_remesh3, ict, frames, details):
     assert np.abs(lossy - frames).max() / np.abs(d).max() > 0.01
 
 
-@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("details", ["global", "local"])
 def test_self_retarget_warp(ict_remesh3, ict, frames, details, device):
     v = ict["neutral"]
@@ -59,7 +52,6 @@ def test_self_retarget_warp(ict_remesh3, ict, frames, details, device):
     stage_errors.check(one, frames[3], f32_bound(frames, frames - v), "pipeline preview", device)
 
 
-@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("details", ["global", "local"])
 def test_warp_equals_scipy_on_another_identity(ict_remesh3, ict, frames, details, device):
     v = ict["neutral"]
