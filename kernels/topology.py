@@ -1,4 +1,4 @@
-"""Kernels between a face's own topology and the shared semi-regular one (DESIGN.md §10, §11).
+"""Kernels between a face's own topology and the shared semi-regular one (docs/design.md §10, §11).
 
 The public pipeline (:class:`warpwave.pipeline.FaceRetargeter`) runs, per frame ``f``::
 

@@ -35,7 +35,7 @@ def test_self_retarget_is_exact(ict_remesh3, ict, frames, details):
     assert out.shape == frames.shape and out.dtype == np.float64
     rel = np.abs(out - frames).max() / np.abs(d).max()
     assert rel < 1e-9, rel
-    # Without the residual level the semi-regular mesh drops part of the motion (DESIGN.md §10):
+    # Without the residual level the semi-regular mesh drops part of the motion (docs/design.md §10):
     # this is what the residual restores, so it must be far from exact.
     lossy = ict_remesh3.retargeter(v, details=details, residual=False).retarget(frames)
     assert np.abs(lossy - frames).max() / np.abs(d).max() > 0.01

@@ -1,4 +1,4 @@
-"""Property-based tests (hypothesis) of the invariants of DESIGN.md §7 on random base meshes.
+"""Property-based tests (hypothesis) of the invariants of docs/design.md §7 on random base meshes.
 
 Meshes come from :mod:`strategies` (open disks, disks with 1-3 holes, closed convex hulls, perturbed
 icosahedra, bipyramids and flowers/fans with a vertex of valence 3..12), refined 1 to 4 times (the level

@@ -75,7 +75,7 @@ def test_base_face_count_default(result):
     nb = result.hierarchy.faces(0).shape[0]
     print(f"base faces {nb}, vertices {result.hierarchy.num_vertices(0)}")
     assert 150 <= nb <= 300
-    assert result.quality.fit_p99 < 0.5          # positions alone, for reference (DESIGN §9: ~28%)
+    assert result.quality.fit_p99 < 0.5          # positions alone, for reference (docs/design.md §9: ~28%)
     assert result.quality.base_faces == nb
 
 

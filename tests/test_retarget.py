@@ -1,4 +1,4 @@
-"""Retargeter invariants (DESIGN.md §7) on small semi-regular meshes; the real face is in test_real_face.py."""
+"""Retargeter invariants (docs/design.md §7) on small semi-regular meshes; the real face is in test_real_face.py."""
 import numpy as np
 import pytest
 import trimesh

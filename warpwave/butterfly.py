@@ -3,7 +3,7 @@
 Refinement ``j -> j + 1`` keeps the ``V = num_vertices(j)`` old vertices and appends one new vertex per
 level-``j`` edge: new vertex ``m`` (global index ``V + m``) lies on edge ``m = (a, b)`` of
 ``h.topology(j)``. Its position is a fixed linear combination (a *stencil*) of level-``j`` positions;
-the stencils are the rows of ``N^j`` (num_new(j) x V) and ``P^j = [I; N^j]`` (DESIGN.md section 2).
+the stencils are the rows of ``N^j`` (num_new(j) x V) and ``P^j = [I; N^j]`` (docs/design.md §2).
 Every stencil's weights sum to 1 (affine invariance) and no stencil uses a reflected or substituted
 point. Linear precision (a linear function sampled on the mesh is predicted exactly at the edge
 midpoints): R1, R4 and R5 have it on a regular lattice, R2 on Zorin's characteristic configuration

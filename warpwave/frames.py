@@ -435,7 +435,7 @@ def _fallback_reasons(pf, ids, umbilic_tol, flat_tol):
 def consistent_frames(vertices, faces, reference, mode: str = "principal", umbilic_tol: float = UMBILIC_TOL,
                       *, flat_tol: float = FLAT_TOL, axis_tol: float = AXIS_TOL, force_edge=None,
                       vertex_ids=None, weighting: str = "angle", method: str = "taubin") -> LocalFrames:
-    """Local frames ``(N, J, K)`` made consistent between meshes that share connectivity (DESIGN.md §4).
+    """Local frames ``(N, J, K)`` made consistent between meshes that share connectivity (docs/design.md §4).
 
     For each evaluated vertex ``i`` with unit normal ``N`` (:func:`vertex_normals`, ``weighting``):
     ``t`` is the unit tangent projection of ``v[reference[i]] - v[i]`` (if that edge is within ~3 degrees

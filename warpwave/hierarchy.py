@@ -1,6 +1,6 @@
 """Semi-regular mesh hierarchy: a base mesh refined ``levels`` times by 1-to-4 splits (connectivity only).
 
-Vertex order (DESIGN.md §1). Level ``j + 1`` keeps every level-``j`` vertex at the same index ("old"
+Vertex order (docs/design.md §1). Level ``j + 1`` keeps every level-``j`` vertex at the same index ("old"
 vertices) and appends one "new" vertex per level-``j`` edge, in edge order: the vertex on edge ``e``
 of level ``j`` gets index ``num_vertices(j) + e``. So every level-``j`` array is a prefix of the
 level-``j + 1`` array, and ``parents(j)[i]`` is the level-``j`` edge ``(a, b)``, ``a < b``, of vertex

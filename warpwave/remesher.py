@@ -10,7 +10,7 @@ sparse linear maps between the original topology (V_orig vertices) and the fine 
   barycentric location of each original vertex in the fine mesh, so displacements from the neutral
   are mapped and the neutral itself comes back exactly.
 
-Method (DESIGN.md §9): inner holes filled virtually by a zipper strip, the disk flattened by
+Method (docs/design.md §9): inner holes filled virtually by a zipper strip, the disk flattened by
 mean-value Tutte and SLIM with the rim on a circle, a quality constrained base triangulation of the
 parameter domain (Triangle) sized to even 3D area, subdivided in the parameter domain (boundary
 midpoints by arc length, the shift spread inward), and every parameter point mapped to the surface.
@@ -50,7 +50,7 @@ RemeshQuality = q.RemeshQuality
 
 FIT_TARGET = 0.5                  # median edges, see _bad_base_faces
 FACE_CAP = 1.5                    # the fit criterion stops refining at FACE_CAP * base_faces
-# The ICT face meets Hausdorff 0.5% with 150-300 base faces (DESIGN.md §9); start low in that range so
+# The ICT face meets Hausdorff 0.5% with 150-300 base faces (docs/design.md §9); start low in that range so
 # that refinement rounds have room to add faces and the result stays in it.
 DEFAULT_BASE_FACES = 180
 DEFAULT_FACE_CAP = 300
@@ -145,7 +145,7 @@ class Remesh:
         return FaceRetargeter.build(self, target_vertices, target_faces, landmarks, **options)
 
     def transfer(self, vertices, faces, landmarks=None, **options) -> "Remesh":
-        """This remesh's connectivity put on another face of any topology (DESIGN.md §11).
+        """This remesh's connectivity put on another face of any topology (docs/design.md §11).
 
         See :func:`warpwave.correspondence.transfer`."""
         from .correspondence import transfer

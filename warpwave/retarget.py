@@ -8,7 +8,7 @@ The paper's four steps, for source frames ``S_j``, source neutral ``S_0`` and ta
 2. express each ``d_i`` in the source frame ``(N_i, J_i, K_i)`` at base vertex ``i`` (eq. 4) and rebuild
    it in the target frame, times ``s`` (eq. 5); details are copied (``details="global"``, the paper,
    ``m_hat = m``) or re-expressed from per-coefficient source frames into target frames, times ``s``
-   (``details="local"``, DESIGN.md §5);
+   (``details="local"``, docs/design.md §5);
 3. add to the decomposed target neutral ``T_0 = (T_0^0, t_0^0, ...)``;
 4. synthesize (eq. 2).
 
@@ -217,7 +217,7 @@ def _outside_float32(values: np.ndarray) -> np.ndarray:
 
 
 class Retargeter:
-    """Retarget animation frames from a source face onto a target face (paper §3.3, DESIGN.md §5).
+    """Retarget animation frames from a source face onto a target face (paper §3.3, docs/design.md §5).
 
     Parameters
     ----------

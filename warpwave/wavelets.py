@@ -1,6 +1,6 @@
 """Lounsbery subdivision wavelets by lifting: filters A, B, P, Q and multi-level analysis / synthesis.
 
-Reference (SciPy sparse, float64) implementation of DESIGN.md §3 and the paper's eq. (1), (2).
+Reference (SciPy sparse, float64) implementation of docs/design.md §3 and the paper's eq. (1), (2).
 
 Notation, level ``j`` (0..n-1) of a :class:`~warpwave.hierarchy.Hierarchy` ``h``::
 

@@ -2,7 +2,7 @@
 
 1. The outer loop (longest in 3D) becomes the rim; every inner loop is filled *virtually* for the
    flattening by a strip that zips its two sides together between its two farthest-apart vertices
-   (DESIGN.md §9: a fan from the centroid squeezed the mouth corners shut, the zipper kept them open).
+   (docs/design.md §9: a fan from the centroid squeezed the mouth corners shut, the zipper kept them open).
 2. Tutte embedding with mean-value weights (always positive; cotangent weights go negative on split
    quads and fold the map), rim on a circle by arc length, area-matched radius.
 3. A few SLIM iterations (libigl, symmetric Dirichlet) with the rim held on the circle undo the

@@ -1,4 +1,4 @@
-"""Quality report of a remesh: the figures the requirements are stated in (DESIGN.md §9, issue 6)."""
+"""Quality report of a remesh: the figures the requirements are stated in (docs/design.md §9, issue 6)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
@@ -30,7 +30,7 @@ class RemeshQuality:
     by construction (displacements are mapped, anchored at the neutral): a check of that anchoring, not
     a measure of fit; fit_p99 is the measure of fit. fit_p99: 99th
     percentile of the plain position round trip |T S x - x| over original vertices, in median edges
-    (what mapping positions instead of displacements would cost, DESIGN.md §9).
+    (what mapping positions instead of displacements would cost, docs/design.md §9).
     median_edge: median original edge length (the unit of round-trip errors). seconds / cpu_seconds:
     wall and process CPU time of the whole remesh. refinement_rounds: base rebuilds after the first.
     """
@@ -143,7 +143,7 @@ def flipped_normal_faces(x: np.ndarray, fine_faces: np.ndarray, v: np.ndarray, f
                          tri: np.ndarray) -> np.ndarray:
     """Ids of fine faces whose 3D normal has a negative dot product with the normal of the original
     triangle ``tri`` (per fine face) their parameter centroid lies in: orientation through the map
-    (DESIGN.md §9: a closest-point test reports false flips where the ICT neutral self-intersects).
+    (docs/design.md §9: a closest-point test reports false flips where the ICT neutral self-intersects).
     Centroids in a hole fill (``tri >= len(faces)``) are not tested here (see ``faces_in_holes``)."""
     real = np.flatnonzero(tri < len(faces))
     t = tri[real]
