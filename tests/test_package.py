@@ -23,3 +23,17 @@ def test_python_dash_m_runs_the_cli():
     assert out.returncode == 0
     for command in ("demo", "retarget", "render"):
         assert command in out.stdout
+
+
+def test_a_plain_checkout_imports_the_kernels():
+    """From a checkout on the path (no install: python -S skips site-packages and the editable
+    finder), ``warpwave.kernels`` is the top-level kernels/ folder, as the install's package-dir makes it."""
+    from pathlib import Path
+    root = Path(warpwave.__file__).resolve().parents[1]
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); import importlib.util, warpwave.kernels as k; "
+            "print(k.__file__); print(importlib.util.find_spec('warpwave.kernels.lifting').origin)")
+    out = subprocess.run([sys.executable, "-S", "-c", code, str(root)], capture_output=True, text=True, timeout=60,
+                         cwd=str(root.parent))
+    assert out.returncode == 0, out.stderr
+    init, lifting = out.stdout.split()
+    assert Path(init) == root / "kernels" / "__init__.py" and Path(lifting) == root / "kernels" / "lifting.py"

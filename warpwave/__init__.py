@@ -7,6 +7,30 @@ from importlib import import_module
 
 __version__ = "0.1.0"
 
+
+def _kernels_from_checkout() -> None:
+    """Make ``warpwave.kernels`` the top-level ``kernels/`` folder when warpwave is imported from a
+    plain checkout on ``PYTHONPATH``. An install maps that folder to ``warpwave.kernels`` through
+    ``package-dir`` (pyproject.toml); a checkout has no ``warpwave/kernels``, so without this the Warp
+    bridge could not import its kernels. Only the package is registered here; its modules (which
+    import Warp) still load on first use."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    name = __name__ + ".kernels"
+    folder = Path(__file__).resolve().parent.parent / "kernels"
+    if name in sys.modules or not (folder / "__init__.py").is_file() or importlib.util.find_spec(name):
+        return
+    spec = importlib.util.spec_from_file_location(name, folder / "__init__.py",
+                                                  submodule_search_locations=[str(folder)])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+
+
+_kernels_from_checkout()
+
 # public name -> submodule that defines it
 _EXPORTS = {
     "MeshTopology": "mesh",
