@@ -16,6 +16,7 @@ from .errors import AnimationFileError, format_bytes
 __all__ = ["AnimationReader", "MemmapReader", "SideFileWriter", "check_finite", "check_frames", "file_size", "expect_size"]
 
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
+INT32_MAX = 2**31 - 1          # frame and vertex counts of the PC2 and MDD headers are int32
 
 
 def file_size(path) -> int:
@@ -81,6 +82,15 @@ def expect_size(path, actual: int, header: int, frames: int, vertices: int, item
                   f"but the file holds {actual:,} bytes ({actual - want:,} unexplained bytes at the end)")
 
 
+def append_point_cache_frames(path, fh, num_frames: int, chunk32: np.ndarray, dtype: str, what: str) -> int:
+    """Append (k, V, 3) float32 frames to ``fh`` as ``dtype`` (``"<f4"`` PC2, ``">f4"`` MDD) and return
+    the new frame count; AnimationFileError past the int32 frame count the point-cache headers hold."""
+    if num_frames + len(chunk32) > INT32_MAX:
+        raise AnimationFileError(path, f"{what} cannot store more than {INT32_MAX} frames")
+    fh.write(np.ascontiguousarray(chunk32, dtype=dtype).tobytes())
+    return num_frames + len(chunk32)
+
+
 def check_finite(path, chunk: np.ndarray, first_frame: int = 0) -> None:
     """Raise AnimationFileError naming the first frame and vertex of ``chunk`` (k, V, 3) with a NaN/inf."""
     index = first_nonfinite(chunk)
@@ -108,6 +118,12 @@ def check_frames(path, frames, num_vertices: int | None = None, what: str = "fra
         raise AnimationFileError(path, f"{what} must have shape (F, V, 3), got {np.shape(frames)}")
     if num_vertices is not None and arr.shape[1] != num_vertices:
         raise AnimationFileError(path, f"{what} have {arr.shape[1]} vertices, expected {num_vertices}")
+    return _finite_float(path, arr)
+
+
+def _finite_float(path, arr: np.ndarray) -> np.ndarray:
+    """Real positions (..., 3) to be written: float32 / float64 kept, other reals as float64;
+    AnimationFileError naming ``path`` and the first (frame, vertex) or vertex that is not finite."""
     if arr.dtype not in (np.float32, np.float64):
         arr = arr.astype(np.float64)
     index = first_nonfinite(arr)
@@ -256,11 +272,7 @@ def check_mesh(path, vertices, faces=None) -> tuple[np.ndarray, np.ndarray | Non
     v = np.asarray(vertices)
     if v.ndim != 2 or v.shape[1:] != (3,) or v.dtype.kind not in "fiu":
         raise AnimationFileError(path, f"vertices must be a real (V, 3) array, got {v.dtype} {v.shape}")
-    if v.dtype not in (np.float32, np.float64):
-        v = v.astype(np.float64)
-    index = first_nonfinite(v)
-    if index is not None:
-        raise AnimationFileError(path, f"refusing to write: {location(index)} is not finite {tuple(v[index].tolist())}")
+    v = _finite_float(path, v)
     if faces is None:
         return v, None
     f = np.asarray(faces)

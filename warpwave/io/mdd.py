@@ -21,7 +21,8 @@ import struct
 import numpy as np
 
 from ..checks import first_nonfinite
-from .base import MemmapReader, SideFileWriter, check_counts, expect_size, read_bytes, read_point_cache_header
+from .base import (INT32_MAX, MemmapReader, SideFileWriter, append_point_cache_frames, check_counts, expect_size,
+                   read_bytes, read_point_cache_header)
 from .errors import AnimationFileError
 from .spec import AnimationFormat
 
@@ -30,7 +31,6 @@ __all__ = ["MddReader", "MddWriter", "DEFAULT_FRAME_RATE"]
 _HEADER = struct.Struct(">ii")
 HEADER_SIZE = _HEADER.size  # 8
 DEFAULT_FRAME_RATE = 30.0
-_INT32_MAX = 2**31 - 1
 
 
 def read_header(path) -> dict:
@@ -73,7 +73,7 @@ class MddWriter(SideFileWriter):
     """Incremental MDD writer (used by :class:`AnimationWriter`); frames go to ``<tmp>.frames`` first."""
 
     def __init__(self, fh, path, num_vertices: int, *, frame_rate=None):
-        if not 0 < num_vertices <= _INT32_MAX:
+        if not 0 < num_vertices <= INT32_MAX:
             raise AnimationFileError(path, f"MDD cannot store {num_vertices} vertices")
         rate = DEFAULT_FRAME_RATE if frame_rate is None else float(frame_rate)
         if not (np.isfinite(rate) and rate > 0):
@@ -84,10 +84,7 @@ class MddWriter(SideFileWriter):
 
     def write(self, chunk32: np.ndarray) -> None:
         """Append (k, V, 3) float32 frames."""
-        if self.num_frames + len(chunk32) > _INT32_MAX:
-            raise AnimationFileError(self.path, f"MDD cannot store more than {_INT32_MAX} frames")
-        self._side.write(np.ascontiguousarray(chunk32, dtype=">f4").tobytes())
-        self.num_frames += len(chunk32)
+        self.num_frames = append_point_cache_frames(self.path, self._side, self.num_frames, chunk32, ">f4", "MDD")
 
     def finish(self) -> None:
         """Write header, times and the frames into the output file."""

@@ -19,7 +19,7 @@ import struct
 
 import numpy as np
 
-from .base import MemmapReader, check_counts, expect_size, read_point_cache_header
+from .base import INT32_MAX, MemmapReader, append_point_cache_frames, check_counts, expect_size, read_point_cache_header
 from .errors import AnimationFileError
 from .spec import AnimationFormat
 
@@ -28,7 +28,6 @@ __all__ = ["Pc2Reader", "Pc2Writer", "SIGNATURE"]
 SIGNATURE = b"POINTCACHE2\0"
 _HEADER = struct.Struct("<12siiffi")
 HEADER_SIZE = _HEADER.size  # 32
-_INT32_MAX = 2**31 - 1
 
 
 def read_header(path) -> dict:
@@ -68,7 +67,7 @@ class Pc2Writer:
 
     def __init__(self, fh, path, num_vertices: int, *, start_frame: float = 0.0, sample_rate: float = 1.0,
                  frame_rate=None):
-        if not 0 < num_vertices <= _INT32_MAX:
+        if not 0 < num_vertices <= INT32_MAX:
             raise AnimationFileError(path, f"PC2 cannot store {num_vertices} vertices")
         if not (np.isfinite(start_frame) and np.isfinite(sample_rate) and sample_rate > 0):
             raise AnimationFileError(path, f"PC2 needs finite start_frame and sample_rate > 0, got "
@@ -83,10 +82,7 @@ class Pc2Writer:
 
     def write(self, chunk32: np.ndarray) -> None:
         """Append (k, V, 3) float32 frames."""
-        if self.num_frames + len(chunk32) > _INT32_MAX:
-            raise AnimationFileError(self.path, f"PC2 cannot store more than {_INT32_MAX} frames")
-        self.fh.write(np.ascontiguousarray(chunk32, dtype="<f4").tobytes())
-        self.num_frames += len(chunk32)
+        self.num_frames = append_point_cache_frames(self.path, self.fh, self.num_frames, chunk32, "<f4", "PC2")
 
     def finish(self) -> None:
         """Fix the frame count in the header (the file stays open; the caller closes it)."""
