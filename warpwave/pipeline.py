@@ -14,7 +14,7 @@ correspondence of :meth:`warpwave.Remesh.transfer`), ``C`` (V_t, V_s) the point 
 surface that corresponds to each target vertex (the identity for the same topology) and ``M_v`` a 3x3
 map per target vertex (identity for global details).
 
-The residual level (DESIGN.md §10). ``to_original(sample(.))`` is not the identity: a semi-regular mesh
+The residual level (docs/design.md §10). ``to_original(sample(.))`` is not the identity: a semi-regular mesh
 of a few thousand vertices cannot represent all the motion the original mesh carries (on the ICT face at
 3 levels a blink loses 5.9% of its displacement on average and 13% at the worst lid vertex). The paper
 (§3.3) carries every wavelet level from source to target as its coefficients, ``m_hat = m``; the
@@ -214,7 +214,7 @@ def _residual_maps(h, fine_source, fine_target, T, scale: float) -> np.ndarray:
     neutral meshes, which share connectivity, so the frames agree by construction; each target vertex
     takes the frame of the fine vertex that carries the largest weight in its row of ``T_t`` (the
     residual is a per-vertex detail, like the finest wavelet coefficients that local details map
-    through per-vertex frames, DESIGN.md §5)."""
+    through per-vertex frames, docs/design.md §5)."""
     topo = h.topology(h.levels)
     reference = topo.ring[topo.ring_ptr[:-1]].astype(np.int64)
     fs, ft = paired_frames(fine_source, fine_target, topo.faces, reference, mode="edge")
