@@ -86,6 +86,44 @@ def test_trimesh_opens_it_with_the_base_shape_and_faces(ict, ict_glb):
     mesh = trimesh.load(ict_glb, force="mesh")
     assert np.array_equal(np.asarray(mesh.vertices), frames[0].astype(np.float64))
     assert np.array_equal(np.asarray(mesh.faces), f)
+    assert mesh.visual.material.metallicFactor == 0.0  # not glTF's default 1 (black without an environment)
+    assert mesh.metadata["targetNames"][:2] == ["frame_0000", "frame_0001"]
+
+
+def test_material_is_skin_like_and_not_metallic(ict_glb):
+    doc = glb_json(ict_glb)
+    (prim,) = doc["meshes"][0]["primitives"]
+    mat = doc["materials"][prim["material"]]
+    pbr = mat["pbrMetallicRoughness"]
+    assert pbr["metallicFactor"] == 0.0 and pbr["roughnessFactor"] == 0.6
+    r, g, b, a = pbr["baseColorFactor"]
+    assert a == 1.0 and r > g > b > 0.2
+    assert mat["doubleSided"] is True  # open face crops are seen through their holes
+
+
+def test_rig_options_base_names_and_no_animation(tmp_path):
+    """base= is the rest shape (every frame a target, weights 0), target_names name them, animation=None
+    writes none (the reader then refuses it as an animation) and 'linear' a one-hot clip it reads."""
+    frames = np.stack([TINY_V * 2, TINY_V + 1])
+    write_animation(tmp_path / "r.glb", frames, faces=TINY_F, base=TINY_V, target_names=["a", "b"], animation=None)
+    doc = glb_json(tmp_path / "r.glb")
+    mesh = doc["meshes"][0]
+    assert mesh["extras"]["targetNames"] == ["a", "b"] and mesh["weights"] == [0.0, 0.0]
+    assert "animations" not in doc and len(doc["accessors"]) == 2 + 2
+    with pytest.raises(AnimationFileError, match=r"r\.glb: the mesh has 2 morph targets but no animation"):
+        read_animation(tmp_path / "r.glb")
+    write_animation(tmp_path / "l.glb", frames, faces=TINY_F, base=TINY_V, target_names=["a", "b"],
+                    animation="linear")
+    assert glb_json(tmp_path / "l.glb")["animations"][0]["samplers"][0]["interpolation"] == "LINEAR"
+    assert np.array_equal(read_animation(tmp_path / "l.glb"), frames)  # small integers: exact
+    for kwargs, msg in (({"target_names": ["a"]}, r"1 target_names for 2 frames"),
+                        ({"target_names": ["a", ""]}, r"target_names must be non-empty strings"),
+                        ({"animation": "cubic"}, r"animation must be 'step', 'linear' or None"),
+                        ({"base": TINY_V[:2]}, r"base must be a \(3, 3\) real array"),
+                        ({"base": TINY_V + np.inf}, r"base vertex 0 is not finite")):
+        with pytest.raises(AnimationFileError, match=r"bad\.glb: " + msg):
+            write_animation(tmp_path / "bad.glb", frames, faces=TINY_F, **kwargs)
+    assert sorted(os.listdir(tmp_path)) == ["l.glb", "r.glb"]
 
 
 def test_json_structure_and_accessor_min_max(ict, ict_glb):

@@ -12,13 +12,28 @@ Layout written (one file, little-endian; every block a multiple of 4 bytes)::
              float32 weights[F][F]      keyframe f: weight 1 on target f, 0 on every other
 
 The JSON holds one mesh with one triangle primitive (mode 4) with ``POSITION`` (the base shape),
-``indices`` and one morph target per frame (its ``POSITION`` displacement); ``mesh.weights`` =
-``[1, 0, 0, ...]`` (the rest pose is frame 0) and ``mesh.extras.targetNames`` = ``["frame_0000",
-...]``; one node referencing the mesh, one scene, and one animation whose single channel drives the
-node's ``weights`` through a ``STEP`` sampler (input: the times; output: the one-hot weights), so a
-glTF viewer plays the frames one after the other. Every ``POSITION`` accessor and the times carry
-``min``/``max``, as the spec requires. The frame rate is also kept in ``animation.extras.frameRate``.
-``faces`` are required (a glb mesh is triangles).
+``indices``, the material ``SKIN_MATERIAL`` and one morph target per frame (its ``POSITION``
+displacement); ``mesh.weights`` = ``[1, 0, 0, ...]`` (the rest pose is frame 0) and
+``mesh.extras.targetNames`` = ``["frame_0000", ...]`` (the names three.js, Blender and Babylon give
+the morph targets); one node referencing the mesh, one scene, and one animation whose single channel
+drives the node's ``weights`` through a ``STEP`` sampler (input: the times; output: the one-hot
+weights), so a glTF viewer plays the frames one after the other. Every ``POSITION`` accessor and the
+times carry ``min``/``max``, as the spec requires. The frame rate is also kept in
+``animation.extras.frameRate``. ``faces`` are required (a glb mesh is triangles). No normals are
+written: viewers then compute flat normals from the morphed positions, which stay right in every
+pose (stored normals would keep the rest pose's shading unless every target carried normal deltas).
+
+The material (``SKIN_MATERIAL``): ``pbrMetallicRoughness`` with ``metallicFactor`` 0, roughness 0.6
+and a light skin base colour, double-sided (the face crops are open surfaces seen through their
+holes). Without a material glTF's default is metallic 1, which renders black in viewers without an
+environment map (three.js and others).
+
+Blendshape rigs (``base=``, ``target_names=``, ``animation=``; :func:`warpwave.rig.write_rig`): the
+primitive's ``POSITION`` is the given rest shape (the neutral), every written frame is one named
+morph target (frame - base), ``mesh.weights`` are all 0 (the rest pose is the neutral) and the
+animation is optional: ``None`` writes none, ``"linear"`` a clip whose keyframe k weights target k by
+1, so it plays each shape once, blending from one to the next (and :class:`GltfReader` reads such a
+file back as the shapes, one frame each).
 
 Precision: frames are stored as float32 displacements from frame 0 (glTF morph targets are
 displacements), and read back as ``frame 0 + displacement`` in float32 arithmetic. Frame 0 comes
@@ -58,7 +73,7 @@ from .base import AnimationReader, SideFileWriter, file_size
 from .errors import AnimationFileError, format_bytes
 from .mdd import frame_rate_from_times
 
-__all__ = ["GltfReader", "GltfWriter", "MAX_FRAMES", "DEFAULT_FRAME_RATE"]
+__all__ = ["GltfReader", "GltfWriter", "MAX_FRAMES", "DEFAULT_FRAME_RATE", "SKIN_MATERIAL"]
 
 MAX_FRAMES = 2000
 DEFAULT_FRAME_RATE = 24.0
@@ -76,6 +91,13 @@ _COMPONENTS = {5120: ("i1", 1), 5121: ("u1", 1), 5122: ("<i2", 2), 5123: ("<u2",
 _TYPES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 
+# Not metallic (glTF's default metallicFactor is 1: black without an environment map), a light skin
+# colour (linear RGB, about sRGB (231, 190, 173)), roughness 0.6: a matte, skin-like surface.
+SKIN_MATERIAL = {"name": "Skin", "doubleSided": True,
+                 "pbrMetallicRoughness": {"baseColorFactor": [0.8, 0.52, 0.42, 1.0], "metallicFactor": 0.0,
+                                          "roughnessFactor": 0.6}}
+_ANIMATIONS = {"step": "STEP", "linear": "LINEAR", None: None}
+
 
 def _pad(data: bytes, fill: bytes) -> bytes:
     return data + fill * (-len(data) % 4)
@@ -87,9 +109,17 @@ def _floats(a) -> list[float]:
 
 
 class GltfWriter(SideFileWriter):
-    """glb writer (used by :class:`AnimationWriter`); displacements go to ``<tmp>.targets`` first."""
+    """glb writer (used by :class:`AnimationWriter`); displacements go to ``<tmp>.targets`` first.
 
-    def __init__(self, fh, path, num_vertices: int, *, faces=None, frame_rate=None):
+    Options: ``base`` (V, 3) the primitive's rest shape (default: frame 0, then target 0 is zero and
+    ``mesh.weights`` is one-hot on it; with a base every frame is a target and the weights are 0);
+    ``target_names`` one name per frame (default ``frame_0000``, ...; checked against the frame count
+    when the writer closes); ``animation``: ``"step"`` (default: the frames one after the other),
+    ``"linear"`` (blend from each to the next) or None (no animation; a rig of morph targets).
+    """
+
+    def __init__(self, fh, path, num_vertices: int, *, faces=None, frame_rate=None, base=None, target_names=None,
+                 animation: str | None = "step"):
         self.fh, self.path, self.num_vertices = fh, path, int(num_vertices)
         if faces is None:
             raise AnimationFileError(path, "a .glb animation needs the mesh's faces (faces=...; glTF "
@@ -106,15 +136,42 @@ class GltfWriter(SideFileWriter):
         if not (np.isfinite(rate) and rate > 0):
             raise AnimationFileError(path, f"frame_rate must be positive, got {frame_rate!r}")
         self.frame_rate = rate
+        if animation not in _ANIMATIONS:
+            raise AnimationFileError(path, f"animation must be 'step', 'linear' or None, got {animation!r}")
+        self._interpolation = _ANIMATIONS[animation]
+        self._names = self._check_names(target_names)
+        self._base = None if base is None else self._check_base(base)
+        self._rest_is_frame0 = base is None
         self.num_frames = 0
-        self._base = None
         self._mins: list[np.ndarray] = []
         self._maxs: list[np.ndarray] = []
         self._open_side(".targets", "wb")
 
+    def _check_names(self, names) -> list[str] | None:
+        if names is None:
+            return None
+        names = list(names)
+        bad = [n for n in names if not isinstance(n, str) or not n]
+        if bad:
+            raise AnimationFileError(self.path, f"target_names must be non-empty strings, got {bad[0]!r}")
+        return names
+
+    def _check_base(self, base) -> np.ndarray:
+        b = np.asarray(base)
+        if b.shape != (self.num_vertices, 3) or b.dtype.kind not in "fiu":
+            raise AnimationFileError(self.path, f"base must be a ({self.num_vertices}, 3) real array, got shape "
+                                                f"{b.shape}")
+        with np.errstate(over="ignore"):
+            b32 = b.astype(np.float32)
+        bad = ~np.isfinite(b32).all(axis=1)
+        if bad.any():
+            raise AnimationFileError(self.path, f"base vertex {int(np.flatnonzero(bad)[0])} is not finite in float32")
+        return b32
+
     def _bin_size(self, frames: int) -> int:
         v = self.num_vertices
-        return self.faces.nbytes + 12 * v + 12 * v * frames + 4 * frames + 4 * frames * frames
+        anim = 4 * frames + 4 * frames * frames if self._interpolation else 0
+        return self.faces.nbytes + 12 * v + 12 * v * frames + anim
 
     def write(self, chunk32: np.ndarray) -> None:
         """Append (k, V, 3) float32 frames (their displacements from frame 0 go to the side file)."""
@@ -144,46 +201,52 @@ class GltfWriter(SideFileWriter):
         o_tgt = o_base + 12 * v
         o_time = o_tgt + 12 * v * F
         o_w = o_time + 4 * F
-        total = o_w + 4 * F * F
+        total = self._bin_size(F)
         times = self._times()
         views = [
             {"buffer": 0, "byteOffset": o_idx, "byteLength": self.faces.nbytes, "target": _ELEMENT_ARRAY_BUFFER},
             {"buffer": 0, "byteOffset": o_base, "byteLength": 12 * v, "target": _ARRAY_BUFFER},
             {"buffer": 0, "byteOffset": o_tgt, "byteLength": 12 * v * F, "byteStride": 12, "target": _ARRAY_BUFFER},
-            {"buffer": 0, "byteOffset": o_time, "byteLength": 4 * F},
-            {"buffer": 0, "byteOffset": o_w, "byteLength": 4 * F * F},
         ]
         accessors = [
             {"bufferView": 0, "componentType": _UINT, "count": 3 * nf, "type": "SCALAR"},
             {"bufferView": 1, "componentType": _FLOAT, "count": v, "type": "VEC3",
              "min": _floats(self._base.min(axis=0)), "max": _floats(self._base.max(axis=0))},
-            {"bufferView": 3, "componentType": _FLOAT, "count": F, "type": "SCALAR",
-             "min": _floats(times[:1]), "max": _floats(times[-1:])},
-            {"bufferView": 4, "componentType": _FLOAT, "count": F * F, "type": "SCALAR"},
         ]
+        if self._interpolation:  # accessors 2 and 3: keyframe times and one-hot weights
+            views += [{"buffer": 0, "byteOffset": o_time, "byteLength": 4 * F},
+                      {"buffer": 0, "byteOffset": o_w, "byteLength": 4 * F * F}]
+            accessors += [{"bufferView": 3, "componentType": _FLOAT, "count": F, "type": "SCALAR",
+                           "min": _floats(times[:1]), "max": _floats(times[-1:])},
+                          {"bufferView": 4, "componentType": _FLOAT, "count": F * F, "type": "SCALAR"}]
         targets = []
         for f in range(F):
             targets.append({"POSITION": len(accessors)})
             accessors.append({"bufferView": 2, "byteOffset": 12 * v * f, "componentType": _FLOAT, "count": v,
                               "type": "VEC3", "min": _floats(self._mins[f]), "max": _floats(self._maxs[f])})
         from .. import __version__
+        names = self._names if self._names is not None else [f"frame_{f:04d}" for f in range(F)]
+        weights = [1.0] + [0.0] * (F - 1) if self._rest_is_frame0 else [0.0] * F
         doc = {
             "asset": {"version": "2.0", "generator": f"warpwave {__version__}"},
             "scene": 0,
             "scenes": [{"nodes": [0]}],
             "nodes": [{"mesh": 0, "name": "Face"}],
+            "materials": [SKIN_MATERIAL],
             "meshes": [{"name": "Face",
-                        "primitives": [{"attributes": {"POSITION": 1}, "indices": 0, "mode": 4, "targets": targets}],
-                        "weights": [1.0] + [0.0] * (F - 1),
-                        "extras": {"targetNames": [f"frame_{f:04d}" for f in range(F)]}}],
-            "animations": [{"name": "frames",
-                            "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
-                            "samplers": [{"input": 2, "output": 3, "interpolation": "STEP"}],
-                            "extras": {"frameRate": self.frame_rate}}],
+                        "primitives": [{"attributes": {"POSITION": 1}, "indices": 0, "mode": 4, "material": 0,
+                                        "targets": targets}],
+                        "weights": weights,
+                        "extras": {"targetNames": names}}],
             "buffers": [{"byteLength": total}],
             "bufferViews": views,
             "accessors": accessors,
         }
+        if self._interpolation:
+            doc["animations"] = [{"name": "frames" if self._rest_is_frame0 else "shapes",
+                                  "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
+                                  "samplers": [{"input": 2, "output": 3, "interpolation": self._interpolation}],
+                                  "extras": {"frameRate": self.frame_rate}}]
         return _pad(json.dumps(doc, separators=(",", ":")).encode("utf-8"), b" ")
 
     def _times(self) -> np.ndarray:
@@ -194,6 +257,8 @@ class GltfWriter(SideFileWriter):
         self._side.close()
         if self.num_frames == 0:
             raise AnimationFileError(self.path, "no frames written; a .glb needs at least one (frame 0 is its mesh)")
+        if self._names is not None and len(self._names) != self.num_frames:
+            raise AnimationFileError(self.path, f"{len(self._names)} target_names for {self.num_frames} frames")
         js = self._json()
         bin_len = self._bin_size(self.num_frames)
         total = _HEADER.size + 2 * _CHUNK.size + len(js) + bin_len
@@ -209,6 +274,11 @@ class GltfWriter(SideFileWriter):
         fh.write(self._base.astype("<f4").tobytes())
         with open(self._side_path, "rb") as side:
             shutil.copyfileobj(side, fh, 1 << 20)  # 1 MB buffer: memory stays bounded
+        if self._interpolation:
+            self._write_one_hot_weights(fh)
+        self.discard()
+
+    def _write_one_hot_weights(self, fh) -> None:
         fh.write(self._times().tobytes())
         F = self.num_frames
         rows = max(1, (1 << 20) // (4 * F))  # one-hot rows, about 1 MB at a time
@@ -217,7 +287,6 @@ class GltfWriter(SideFileWriter):
             block = np.zeros((stop - start, F), "<f4")
             block[np.arange(stop - start), np.arange(start, stop)] = 1.0
             fh.write(block.tobytes())
-        self.discard()
 
 
 # -------------------------------------------------------------------------------------------------

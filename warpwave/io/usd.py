@@ -16,6 +16,25 @@ USD's default ``rightHanded`` orientation), ``points`` (float32) and ``extent`` 
 ``frame_rate`` (when given). The format follows the extension: ``.usda`` text, ``.usd``/``.usdc``
 binary crate. Samples are kept in memory until the writer closes (a USD layer is written whole).
 
+Blendshape rigs (:func:`write_usd_rig`, used by :func:`warpwave.rig.write_rig`): UsdSkel, the
+schema DCC tools (usdview, Blender, Houdini, Maya) load as a rig::
+
+    /Rig            SkelRoot (the default prim; the stage's up axis is Y)
+      Skeleton      Skeleton with one joint "root" (identity bind and rest transforms); its
+                    skel:animationSource is /Rig/Animation
+      Face          Mesh: the neutral's points and triangles, SkelBindingAPI with skel:skeleton,
+                    skel:blendShapes (the shape names, any text) and skel:blendShapeTargets (its
+                    BlendShape children), every point bound rigidly to "root" (weight 1)
+        <name>      one UsdSkel.BlendShape per shape: offsets = shape - neutral (float32), with
+                    pointIndices listing only the points that move where that stores less (fewer
+                    than 3/4 of the points move: 16 bytes a listed point against 12 for every point)
+      Animation     SkelAnimation: the root joint's identity transform, blendShapes = the names,
+                    blendShapeWeights = 0 (the rest pose is the neutral); with ``clip=True`` also
+                    time samples k = 0 .. S-1 weighting shape k by 1 (each shape once, blending)
+
+BlendShape prim names are the shape names made valid USD identifiers (``Tf.MakeValidIdentifier``,
+``_2``, ``_3`` ... appended where two collide); the original names are the skel:blendShapes tokens.
+
 Robustness: usd-core's binary (crate) parser trusts counts inside the file and, fed a corrupt file,
 can allocate until the process is killed. So a crate file's table of contents is checked against
 the file size first, and the file is then parsed once in a child process with a heap limit
@@ -33,7 +52,7 @@ import numpy as np
 from .base import AnimationReader, file_size
 from .errors import AnimationFileError
 
-__all__ = ["UsdReader", "UsdWriter", "require_pxr"]
+__all__ = ["UsdReader", "UsdWriter", "require_pxr", "write_usd_rig"]
 
 DEFAULT_PRIM = "/Face"
 
@@ -261,3 +280,128 @@ class UsdWriter:
             raise AnimationFileError(self.path, f"USD export failed: {_usd_message(e)}") from None
         if not ok:
             raise AnimationFileError(self.path, "USD export failed")
+
+
+# -------------------------------------------------------------------------------------------------
+# blendshape rigs (UsdSkel)
+
+RIG_ROOT = "/Rig"
+
+
+def _prim_names(names: list[str]) -> list[str]:
+    """Valid, distinct USD prim names for ``names`` (the names themselves where already valid)."""
+    from pxr import Tf
+
+    out, used = [], set()
+    for name in names:
+        base = Tf.MakeValidIdentifier(name)
+        ident, k = base, 1
+        while ident in used or ident in ("Skeleton", "Animation"):
+            k += 1
+            ident = f"{base}_{k}"
+        used.add(ident)
+        out.append(ident)
+    return out
+
+
+def _points_that_move(offsets: np.ndarray) -> np.ndarray | None:
+    """Indices of the points whose float32 offset is not zero, or None where listing all is smaller."""
+    moving = np.flatnonzero((offsets != 0).any(axis=1))
+    return moving if 0 < len(moving) < 0.75 * len(offsets) else None
+
+
+def write_usd_rig(path, neutral, faces, names, offsets, *, overwrite: bool = False, clip: bool = False,
+                  frame_rate: float | None = None) -> None:
+    """Write a UsdSkel blendshape rig (layout in the module docstring), atomically.
+
+    neutral (V, 3) float, faces (F, 3) int (counter-clockwise), names S distinct non-empty strings,
+    offsets (S, V, 3) float (shape - neutral; stored as float32). ``clip``: add the time-sampled
+    weights that play each shape once; ``frame_rate``: the stage's time codes per second (with a clip).
+    The extension picks the format (``.usda`` text, ``.usd``/``.usdc`` binary crate).
+    """
+    from .atomic import AtomicFile
+
+    Usd, UsdGeom, Sdf, Vt = require_pxr(path)
+    from pxr import Gf, UsdSkel
+
+    neutral = np.asarray(neutral, dtype=np.float64)
+    offsets = np.asarray(offsets)
+    f = np.asarray(faces, dtype=np.int64)
+    v = len(neutral)
+    if neutral.ndim != 2 or neutral.shape[1] != 3 or v == 0:
+        raise AnimationFileError(path, f"neutral must be a (V, 3) array, got shape {neutral.shape}")
+    if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0 or f.min() < 0 or f.max() >= v:
+        raise AnimationFileError(path, f"faces must be a non-empty (F, 3) array of indices into {v} vertices")
+    if offsets.shape != (len(names), v, 3):
+        raise AnimationFileError(path, f"offsets must be ({len(names)}, {v}, 3) for {len(names)} names, got "
+                                       f"{offsets.shape}")
+    names = [str(n) for n in names]
+    atomic = AtomicFile(path, overwrite)
+    try:
+        stage = Usd.Stage.CreateInMemory()
+        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+        root = UsdSkel.Root.Define(stage, RIG_ROOT)
+        stage.SetDefaultPrim(root.GetPrim())
+        identity = Vt.Matrix4dArray([Gf.Matrix4d(1.0)])
+
+        skel = UsdSkel.Skeleton.Define(stage, f"{RIG_ROOT}/Skeleton")
+        skel.CreateJointsAttr(Vt.TokenArray(["root"]))
+        skel.CreateBindTransformsAttr(identity)
+        skel.CreateRestTransformsAttr(identity)
+
+        anim = UsdSkel.Animation.Define(stage, f"{RIG_ROOT}/Animation")
+        anim.CreateJointsAttr(Vt.TokenArray(["root"]))
+        anim.CreateTranslationsAttr(Vt.Vec3fArray([Gf.Vec3f(0.0)]))
+        anim.CreateRotationsAttr(Vt.QuatfArray([Gf.Quatf(1.0)]))
+        anim.CreateScalesAttr(Vt.Vec3hArray([Gf.Vec3h(1.0)]))
+        anim.CreateBlendShapesAttr(Vt.TokenArray(names))
+        weights = anim.CreateBlendShapeWeightsAttr(Vt.FloatArray(len(names)))  # zeros: the rest pose
+        UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+
+        mesh = UsdGeom.Mesh.Define(stage, f"{RIG_ROOT}/Face")
+        pts = neutral.astype(np.float32)
+        mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts))
+        mesh.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([pts.min(axis=0), pts.max(axis=0)])))
+        mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(f), 3, np.int32)))
+        mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(f.astype(np.int32).ravel()))
+        mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+        binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
+        binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
+        binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
+        binding.CreateJointIndicesPrimvar(True, 1).Set(Vt.IntArray([0]))     # constant: every point on root
+        binding.CreateJointWeightsPrimvar(True, 1).Set(Vt.FloatArray([1.0]))
+        binding.CreateBlendShapesAttr(Vt.TokenArray(names))
+        targets = []
+        for name, ident, off in zip(names, _prim_names(names), offsets):
+            shape = UsdSkel.BlendShape.Define(stage, mesh.GetPath().AppendChild(ident))
+            off32 = np.ascontiguousarray(off, dtype=np.float32)
+            moving = _points_that_move(off32)
+            if moving is not None:
+                shape.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(moving.astype(np.int32)))
+                off32 = np.ascontiguousarray(off32[moving])
+            shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(off32))
+            targets.append(shape.GetPath())
+        binding.CreateBlendShapeTargetsRel().SetTargets(targets)
+
+        if clip and names:
+            for k in range(len(names)):
+                one_hot = np.zeros(len(names), np.float32)
+                one_hot[k] = 1.0
+                weights.Set(Vt.FloatArray.FromNumpy(one_hot), float(k))
+            stage.SetStartTimeCode(0.0)
+            stage.SetEndTimeCode(float(len(names) - 1))
+        if frame_rate is not None:
+            stage.SetTimeCodesPerSecond(float(frame_rate))
+            stage.SetFramesPerSecond(float(frame_rate))
+        if not stage.GetRootLayer().Export(atomic.tmp):
+            raise AnimationFileError(path, "USD export failed")
+    except AnimationFileError:
+        atomic.abort()
+        raise
+    except Exception as e:
+        atomic.abort()
+        raise AnimationFileError(path, f"cannot write the USD rig: {_usd_message(e)}") from None
+    except BaseException:
+        atomic.abort()
+        raise
+    atomic.commit()
