@@ -369,3 +369,87 @@ def test_bad_rig_input_refused_before_work_and_nothing_written(rig, tmp_path):
         write_rig(tmp_path / "r.usda", t0, faces, out)
     assert (tmp_path / "r.usda").read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == ["r.usda"]  # no temporary files left
+
+
+# --- command line -------------------------------------------------------------------------------------
+def run_cli(capsys, *argv):
+    """warpwave's main(argv) -> (exit code, stdout, stderr)."""
+    from warpwave.cli import main
+
+    capsys.readouterr()
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.fixture(scope="module")
+def semi_regular_case(ict, ict_remesh3, expression_names, tmp_path_factory):
+    """The remeshed ICT face as semi-regular files (no remeshing in the command): source neutral,
+    3 shapes in a folder, an identity as target; and the library's rig of the same inputs."""
+    from warpwave.remesher import semi_regular_remesh
+
+    d = tmp_path_factory.mktemp("cli")
+    rm = ict_remesh3
+    faces = rm.hierarchy.faces(rm.hierarchy.levels)
+    s0, t0 = rm.sample(ict["neutral"]), rm.sample(ict["identity000"])
+    write_mesh(d / "s.obj", s0, faces)
+    write_mesh(d / "t.obj", t0, faces)
+    (d / "shapes").mkdir()
+    shapes = {n: rm.sample(ict_face(n)[0]) for n in expression_names[:3]}
+    for n, v in shapes.items():
+        write_mesh(d / "shapes" / f"{n}.obj", v, faces)
+    rt = semi_regular_remesh(rm.hierarchy, s0).retargeter(t0)
+    return d, t0, faces, retarget_rig(rt, s0, dict(sorted(shapes.items())))
+
+
+def test_cli_rig_matches_the_library(semi_regular_case, capsys):
+    d, t0, faces, want = semi_regular_case
+    common = ["rig", "--source-neutral", d / "s.obj", "--shapes", d / "shapes", "--target-neutral", d / "t.obj"]
+    rc, out, err = run_cli(capsys, *common, "--out", d / "r.glb")
+    assert rc == 0, err
+    assert "wrote" in out and "3 shapes" in out
+    doc, accessor = decode_glb(d / "r.glb")
+    (prim,) = doc["meshes"][0]["primitives"]
+    assert doc["meshes"][0]["extras"]["targetNames"] == list(want)
+    base = accessor(prim["attributes"]["POSITION"]).astype(np.float64)
+    u = float(np.spacing(np.float32(np.abs(np.stack(list(want.values()))).max())))
+    for t, shape in zip(prim["targets"], want.values()):
+        assert np.abs(base + accessor(t["POSITION"]) - shape).max() <= 2 * u  # float32 neutral + target
+    # an existing output: refused before any work without --force, replaced with it
+    rc, _, err = run_cli(capsys, *common, "--out", d / "r.glb", "--quiet")
+    assert rc == 2 and "already exists" in err and "--force" in err
+    rc, out, err = run_cli(capsys, *common, "--out", d / "r.usda", "--clip", "--quiet")
+    assert rc == 0 and out == "", err
+    _, prim_usd, skinning, anim = usd_rig(d / "r.usda")
+    assert list(skinning.GetBlendShapeOrder()) == list(want)
+    assert np.array_equal(np.asarray(anim.ComputeBlendShapeWeights(1.0)), [0, 1, 0])
+
+
+@pytest.mark.parametrize("case", ["count", "empty", "format", "landmarks"])
+def test_cli_rig_bad_input_is_one_line_and_exit_code_2(case, semi_regular_case, tmp_path, capsys, monkeypatch):
+    import warpwave.cli as cli
+
+    d, *_ = semi_regular_case
+    monkeypatch.setattr(cli, "_build_pipeline", lambda *a, **k: pytest.fail("precomputed before refusing"))
+    shapes, out, extra = d / "shapes", tmp_path / "r.glb", []
+    if case == "count":
+        shapes = tmp_path / "shapes"
+        shapes.mkdir()
+        write_mesh(shapes / "jawOpen.obj", ict_face("jawOpen")[0], ict_face()[1])
+        named, says = shapes / "jawOpen.obj", "has 9409 vertices but the source neutral has"
+    elif case == "empty":
+        shapes = tmp_path / "none"
+        shapes.mkdir()
+        named, says = shapes, "holds no shape files"
+    elif case == "format":
+        out = tmp_path / "r.fbx"
+        named, says = out, "unknown rig format '.fbx'"
+    else:
+        extra = ["--source-landmarks", tmp_path / "s.json"]
+        named, says = tmp_path / "s.json", "--source-landmarks needs --target-landmarks"
+    rc, _, err = run_cli(capsys, "rig", "--source-neutral", d / "s.obj", "--shapes", shapes, "--target-neutral",
+                         d / "t.obj", "--out", out, *extra)
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("warpwave: error: ") and "Traceback" not in err
+    assert str(named) in lines[0] and says in lines[0], lines[0]
+    assert os.listdir(tmp_path) in ([], ["shapes"], ["none"])

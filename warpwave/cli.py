@@ -1,4 +1,4 @@
-"""The ``warpwave`` command: ``demo``, ``retarget`` and ``render``.
+"""The ``warpwave`` command: ``demo``, ``retarget``, ``render`` and ``rig``.
 
 This is the only module of warpwave that prints or draws progress bars (tqdm, from the ``demo``
 extra; without it the commands run without a bar). Every failure caused by the input (a missing or
@@ -212,6 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--force", action="store_true", help="replace the PNG if it exists")
     _add_common(v)
     v.set_defaults(func=cmd_render)
+    _add_rig_parser(sub)
     return parser
 
 
@@ -353,9 +354,10 @@ def _open_source_animation(path, num_vertices: int, source_path):
     return reader
 
 
-def _build_pipeline(args, s_v, s_f, t_v, t_f, backend, device, say):
+def _build_pipeline(args, s_v, s_f, t_v, t_f, backend, device, say, **pipeline_options):
     """The public pipeline (``Remesh.retargeter``) for the command's options; a semi-regular source (as
-    warpwave writes it) is used as its own remesh (identity maps), anything else is remeshed."""
+    warpwave writes it) is used as its own remesh (identity maps), anything else is remeshed.
+    ``pipeline_options`` go to ``Remesh.retargeter`` as well (``landmarks``, ``transfer_options``)."""
     from .hierarchy import Hierarchy
     from .remesher import remesh, semi_regular_remesh
 
@@ -374,7 +376,7 @@ def _build_pipeline(args, s_v, s_f, t_v, t_f, backend, device, say):
             f"{h.num_vertices()} vertices ({time.perf_counter() - t:.1f} s)")
     try:
         return rm.retargeter(t_v, t_f, scale=args.scale, frames=args.frame_mode, details=args.details,
-                             backend=backend, device=device, chunk_frames=args.chunk)
+                             backend=backend, device=device, chunk_frames=args.chunk, **pipeline_options)
     except ValueError as e:  # e.g. a degenerate base mesh: name the faces it came from
         raise CliError(args.source_neutral, f"cannot retarget onto {args.target_neutral}: {e}") from e
 
@@ -514,6 +516,101 @@ def cmd_render(args) -> int:
     titles = [f"frame {i}" for i in frames]
     w, h = contact_sheet(args.out, [(v, faces) for v in data], titles, cols=cols, **opts)
     print(f"wrote {args.out} ({w}x{h} pixels, {len(data)} frames)")
+    return 0
+
+
+# --- rig ------------------------------------------------------------------------------------------
+def _add_rig_parser(sub) -> None:
+    g = sub.add_parser(
+        "rig", help="retarget a blendshape set onto a target face and write it as a rig (.glb / .usd)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "Retarget every shape of a blendshape set of the source face S onto the target face T, once per\n"
+            "shape (the map is linear in the displacement, so weights x retargeted shapes equal retargeting\n"
+            "the weighted source frame), and write T's neutral with one named shape per source shape:\n"
+            "  .glb              glTF 2.0: one morph target per shape (mesh.extras.targetNames), weights 0,\n"
+            "                    a non-metallic skin material (three.js, Blender, Babylon, engines)\n"
+            "  .usd .usda .usdc  UsdSkel: a SkelRoot with the mesh, one BlendShape per shape, a Skeleton and\n"
+            "                    a SkelAnimation with the blend shape weights, 0 (usdview, Blender, Houdini;\n"
+            "                    needs usd-core)\n\n"
+            "SHAPES is a folder of .obj/.ply meshes (name = file stem, e.g. the 52 ARKit names) or an .npz\n"
+            "(name = key), each with S's vertices in S's order. T may have another topology; then give its\n"
+            "landmarks (--target-landmarks)."))
+    g.add_argument("--source-neutral", required=True, metavar="S", help="source face, neutral expression (mesh)")
+    g.add_argument("--shapes", required=True, metavar="SHAPES",
+                   help="the source's blendshapes: a folder of .obj/.ply files or an .npz, one shape each")
+    g.add_argument("--target-neutral", required=True, metavar="T", help="target face, neutral expression (mesh)")
+    g.add_argument("--target-landmarks", metavar="T.json", default=None,
+                   help="landmarks on T (JSON {name: vertex}) for a target of another topology")
+    g.add_argument("--source-landmarks", metavar="S.json", default=None,
+                   help="landmarks on S, matched to T's by name (default for the bundled ICT face: its own)")
+    g.add_argument("--out", required=True, metavar="RIG", help="output rig: .glb, .usd, .usda or .usdc")
+    g.add_argument("--levels", type=_positive_int, default=3, metavar="L",
+                   help="subdivision levels when remeshing S (default 3)")
+    g.add_argument("--base-faces", type=_positive_int, default=None, metavar="N",
+                   help="approximate face count of the base mesh when remeshing (default: the remesher's)")
+    g.add_argument("--scale", type=_scale_arg, default="length", metavar="{length,area,NUMBER}",
+                   help="displacement scale s, as for 'warpwave retarget' (default length)")
+    g.add_argument("--frames", dest="frame_mode", choices=("principal", "edge"), default="principal",
+                   help="local frames at base vertices, as for 'warpwave retarget' (default principal)")
+    g.add_argument("--details", choices=("global", "local"), default="global",
+                   help="detail coefficients, as for 'warpwave retarget' (default global)")
+    _add_compute(g)
+    g.add_argument("--clip", action="store_true",
+                   help="also store a clip that plays each shape once (24 fps); default: weights only")
+    g.add_argument("--force", action="store_true", help="replace RIG if it exists")
+    g.add_argument("--quiet", action="store_true", help="no summary line")
+    _add_common(g)
+    g.set_defaults(func=cmd_rig, chunk=None)  # chunk: the pipeline's own default (shared _build_pipeline)
+
+
+def _landmark_options(args) -> dict:
+    """``Remesh.retargeter`` keywords for --target-landmarks / --source-landmarks (none without them)."""
+    if args.target_landmarks is None:
+        if args.source_landmarks is not None:
+            raise CliError(args.source_landmarks, "--source-landmarks needs --target-landmarks")
+        return {}
+    try:
+        from .io import read_landmarks
+    except ImportError:
+        raise CliError(args.target_landmarks, "this warpwave cannot read landmark files yet "
+                                              "(warpwave.io.read_landmarks is missing)") from None
+    options = {"landmarks": read_landmarks(args.target_landmarks)}
+    if args.source_landmarks is not None:
+        options["transfer_options"] = {"source_landmarks": read_landmarks(args.source_landmarks)}
+    return options
+
+
+def cmd_rig(args) -> int:
+    with _terminate_as_interrupt():
+        return _rig(args)
+
+
+def _rig(args) -> int:
+    from .io.gltf import MAX_FRAMES
+    from .rig import read_shapes, retarget_rig, rig_format, write_rig
+
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    fmt = rig_format(args.out)
+    if fmt == "usd":
+        from .io.usd import require_pxr
+        require_pxr(args.out)
+    backend, device = _backend(args)
+    s_v, s_f = _read_mesh(args.source_neutral, "source neutral mesh")
+    t_v, t_f = _read_mesh(args.target_neutral, "target neutral mesh")
+    shapes = read_shapes(args.shapes, len(s_v))
+    if fmt == "glb" and len(shapes) > MAX_FRAMES:
+        raise CliError(args.out, f"a .glb rig holds at most {MAX_FRAMES} shapes and {args.shapes} has {len(shapes)}")
+    options = _landmark_options(args)
+    _check_output(args.out, args.force)  # inputs first, then the output, then the slow part
+    t0 = time.perf_counter()
+    pipeline = _build_pipeline(args, s_v, s_f, t_v, t_f, backend, device, say, **options)
+    t1 = time.perf_counter()
+    rig = retarget_rig(pipeline, s_v, shapes)
+    t2 = time.perf_counter()
+    write_rig(args.out, t_v, t_f, rig, overwrite=args.force, clip=args.clip)
+    say(f"wrote {args.out}: {len(rig)} shapes on {len(t_v)} target vertices (precompute {t1 - t0:.1f} s, "
+        f"retarget {t2 - t1:.2f} s, write {time.perf_counter() - t2:.2f} s)")
     return 0
 
 
