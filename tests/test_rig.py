@@ -277,6 +277,22 @@ def test_usd_clip_and_skeleton(rig, tmp_path):
     assert skinning.HasJointInfluences() and skinning.IsRigidlyDeformed()
 
 
+def test_usd_rig_passes_usd_cores_validators(rig_usda):
+    """Every validator usd-core registers (UsdSkel binding checks, stage metadata, ...) accepts the rig."""
+    UsdValidation = pytest.importorskip("pxr.UsdValidation", reason="usd-core < 24.11 has no validation framework")
+    from pxr import Usd
+
+    reg = UsdValidation.ValidationRegistry()
+    names = [m.name for m in reg.GetAllValidatorMetadata()]
+    assert any("SkelBindingApi" in str(n) for n in names)
+    ctx = UsdValidation.ValidationContext([reg.GetOrLoadValidatorByName(n) for n in names])
+    errors = ctx.Validate(Usd.Stage.Open(os.fspath(rig_usda)))
+    assert not errors, [(str(e.GetName()), e.GetMessage()) for e in errors]
+    bare = Usd.Stage.CreateInMemory()  # the validators do find faults: a stage without its unit
+    bare.DefinePrim("/Face", "Mesh")
+    assert any("MetersPerUnit" in str(e.GetName()) for e in ctx.Validate(bare))
+
+
 def test_usd_prim_names_made_valid_and_distinct(tmp_path):
     pytest.importorskip("pxr")
     from pxr import Usd, UsdSkel

@@ -26,7 +26,8 @@ import numpy as np
 
 from .io.errors import AnimationFileError
 
-__all__ = ["read_shapes", "retarget_rig", "write_rig", "check_shapes", "RIG_FORMATS", "SHAPE_FILE_EXTENSIONS"]
+__all__ = ["read_shapes", "retarget_rig", "write_rig", "check_shapes", "rig_format", "RIG_FORMATS",
+           "SHAPE_FILE_EXTENSIONS"]
 
 RIG_FORMATS = {".glb": "glb", ".usd": "usd", ".usda": "usd", ".usdc": "usd"}
 SHAPE_FILE_EXTENSIONS = (".obj", ".ply")
@@ -74,8 +75,10 @@ def check_shapes(shapes: Mapping, num_vertices: int, where=None,
 
 
 def _read_shape_folder(folder: str, num_vertices: int) -> dict[str, np.ndarray]:
-    from .io import read_mesh
+    from .io import read_obj_positions, read_ply_positions
 
+    # positions only: a shape shares the neutral's faces, and the fast readers skip parsing them
+    read = {".obj": read_obj_positions, ".ply": read_ply_positions}
     files = sorted(e for e in os.listdir(folder)
                    if os.path.splitext(e)[1].lower() in SHAPE_FILE_EXTENSIONS and not e.startswith("."))
     if not files:
@@ -89,7 +92,7 @@ def _read_shape_folder(folder: str, num_vertices: int) -> dict[str, np.ndarray]:
             raise AnimationFileError(os.path.join(folder, name), f"duplicate shape name {stem!r} (also "
                                                                  f"{source[stem]}); one file per shape name")
         path = os.path.join(folder, name)
-        vertices, _ = read_mesh(path)
+        vertices = read[os.path.splitext(name)[1].lower()](path)
         shapes[stem] = _check_one(path, stem, vertices, num_vertices)
         source[stem] = name
     return shapes

@@ -19,7 +19,8 @@ binary crate. Samples are kept in memory until the writer closes (a USD layer is
 Blendshape rigs (:func:`write_usd_rig`, used by :func:`warpwave.rig.write_rig`): UsdSkel, the
 schema DCC tools (usdview, Blender, Houdini, Maya) load as a rig::
 
-    /Rig            SkelRoot (the default prim; the stage's up axis is Y)
+    /Rig            SkelRoot (the default prim; the stage's up axis is Y, metersPerUnit authored:
+                    0.01 by default, USD's own fallback, the bundled ICT face's centimetres)
       Skeleton      Skeleton with one joint "root" (identity bind and rest transforms); its
                     skel:animationSource is /Rig/Animation
       Face          Mesh: the neutral's points and triangles, SkelBindingAPI with skel:skeleton,
@@ -311,12 +312,13 @@ def _points_that_move(offsets: np.ndarray) -> np.ndarray | None:
 
 
 def write_usd_rig(path, neutral, faces, names, offsets, *, overwrite: bool = False, clip: bool = False,
-                  frame_rate: float | None = None) -> None:
+                  frame_rate: float | None = None, meters_per_unit: float = 0.01) -> None:
     """Write a UsdSkel blendshape rig (layout in the module docstring), atomically.
 
     neutral (V, 3) float, faces (F, 3) int (counter-clockwise), names S distinct non-empty strings,
     offsets (S, V, 3) float (shape - neutral; stored as float32). ``clip``: add the time-sampled
-    weights that play each shape once; ``frame_rate``: the stage's time codes per second (with a clip).
+    weights that play each shape once; ``frame_rate``: the stage's time codes per second (with a clip);
+    ``meters_per_unit``: the stage's linear unit (authored, as usd-core's validators ask).
     The extension picks the format (``.usda`` text, ``.usd``/``.usdc`` binary crate).
     """
     from .atomic import AtomicFile
@@ -340,6 +342,7 @@ def write_usd_rig(path, neutral, faces, names, offsets, *, overwrite: bool = Fal
     try:
         stage = Usd.Stage.CreateInMemory()
         UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+        UsdGeom.SetStageMetersPerUnit(stage, float(meters_per_unit))
         root = UsdSkel.Root.Define(stage, RIG_ROOT)
         stage.SetDefaultPrim(root.GetPrim())
         identity = Vt.Matrix4dArray([Gf.Matrix4d(1.0)])
