@@ -18,6 +18,7 @@ import warpwave.remesher as remesh_module
 from warpwave.cli import _bar, _NoBar, main
 from warpwave.data import ict_face
 from warpwave.io import open_animation, read_animation, write_animation, write_mesh
+from warpwave.remesher import semi_regular_remesh
 from warpwave.retarget import Retargeter
 
 FRAMES = 12
@@ -208,8 +209,12 @@ def test_retarget_semi_regular_input_skips_remeshing(smile_case, shared_remesh, 
     assert "semi-regular input" in stdout and "remeshed" not in stdout
     got = np.load(tmp_path / "o.npy")
     assert got.shape == (5, h.num_vertices(), 3)
-    r = Retargeter(h, s0, t0, details="local", scale=1.5)
-    want = r.retarget(read_animation(tmp_path / "a.pc2").astype(np.float64))
+    x = read_animation(tmp_path / "a.pc2").astype(np.float64)
+    own = semi_regular_remesh(h, s0)          # identity maps: no residual, the contact band still applies
+    want = own.retargeter(t0, details="local", scale=1.5).retarget(x)
+    bare = Retargeter(h, s0, t0, details="local", scale=1.5).retarget(x)
+    np.testing.assert_allclose(own.retargeter(t0, details="local", scale=1.5, contacts=False).retarget(x), bare,
+                               rtol=0, atol=1e-9)
     # npy keeps the float64 result; the OBJ stores %.17g, so the inputs round-trip exactly.
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
 
