@@ -46,9 +46,9 @@ def _shot(ict, names, frames, phase=0.0):
 
 @pytest.fixture(scope="module")
 def shots(ict):
-    return {"a": _shot(ict, ["smile", "jawOpen"], 30),
-            "b": _shot(ict, ["blink"], 12, 0.2),
-            "c": _shot(ict, ["frown", "browInnerUp_L"], 23, 0.5)}
+    return {"a": _shot(ict, ["smile", "jawOpen"], 20),
+            "b": _shot(ict, ["blink"], 8, 0.2),
+            "c": _shot(ict, ["frown", "browInnerUp_L"], 14, 0.5)}
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +61,7 @@ def meshes(tmp_path_factory, ict):
     return d
 
 
-def _manifest(root, *, pattern="out/{target}/{shot}.npy", chunk_frames=16, villain="", files='"shots/*"',
+def _manifest(root, *, pattern="out/{target}/{shot}.npy", chunk_frames=8, villain="", files='"shots/*"',
               extra="", cache=None):
     text = f'''
 [source]
@@ -86,7 +86,7 @@ pattern = "{pattern}"
 
 [options]
 chunk_frames = {chunk_frames}
-io_frames = 8
+io_frames = 4
 cache = "{cache or root.parent / 'shared-cache'}"
 {extra}
 '''
@@ -124,6 +124,11 @@ def reference(ict, ict_remesh3):
     return lambda target, shot_file: np.asarray(rts[target].retarget(read_animation(shot_file)))
 
 
+def _assert_close(out, ref):
+    assert out.shape == ref.shape
+    np.testing.assert_allclose(out, ref, rtol=0, atol=TOL64 * np.abs(ref).max())
+
+
 def _shot_file(root, shot):
     return root / "shots" / {"a": "a.pc2", "b": "b.npy", "c": "c.pc2"}[shot]
 
@@ -159,14 +164,14 @@ def test_outputs_equal_direct_retarget_and_plan_built_once_per_pair(project, cli
     report = batch.run(project / "batch.toml", client=client)
     jobs = [(s, t) for s in "abc" for t in ("hero", "villain")]
     assert _states(report) == {j: "done" for j in jobs}
-    # one remesh of the source and one plan per (source, target) pair, for 6 jobs in 9 chunks
+    # one remesh of the source and one plan per (source, target) pair, for 6 jobs in 12 shot tasks
     assert dict(tasks.BUILDS) == {"remesh": 1, "plan": 2}
-    assert {(j.shot, j.chunks) for j in report.jobs} == {("a", 2), ("b", 1), ("c", 2)}
+    assert {(j.shot, j.chunks) for j in report.jobs} == {("a", 3), ("b", 1), ("c", 2)}
     for shot, target in jobs:
         out = read_animation(project / "out" / target / f"{shot}.npy")
         ref = reference(target, _shot_file(project, shot))
-        assert out.dtype == np.float64 and out.shape == ref.shape
-        np.testing.assert_allclose(out, ref, rtol=0, atol=TOL64 * np.abs(ref).max())
+        assert out.dtype == np.float64
+        _assert_close(out, ref)
     assert _files(project) == _expected_files(jobs)        # no part files or temporaries left
     data = json.loads((project / "out" / "batch-report.json").read_text())
     assert data["summary"] == {"done": 6, "skipped": 0, "failed": 0, "cancelled": 0}
@@ -185,9 +190,9 @@ def test_split_shot_gives_the_same_file_as_unsplit(project, client, shots):
     _manifest(project, pattern="out/{target}/{shot}.pc2", chunk_frames=1000)
     assert batch.run(project / "batch.toml", client=client).ok
     whole = {p: (project / "out" / p).read_bytes() for p in ("hero/a.pc2", "villain/c.pc2")}
-    _manifest(project, pattern="out/{target}/{shot}.pc2", chunk_frames=7)     # a: 5 chunks, c: 4
+    _manifest(project, pattern="out/{target}/{shot}.pc2", chunk_frames=7)     # a: 3 chunks, c: 2
     report = batch.run(project / "batch.toml", client=client, force=True)
-    assert {(j.shot, j.chunks) for j in report.jobs} == {("a", 5), ("b", 2), ("c", 4)}
+    assert {(j.shot, j.chunks) for j in report.jobs} == {("a", 3), ("b", 2), ("c", 2)}
     for p, data in whole.items():
         assert (project / "out" / p).read_bytes() == data                    # byte for byte
 
@@ -219,7 +224,7 @@ def test_rerun_skips_force_redoes_and_a_change_redoes_only_its_jobs(project, cli
 
 def test_bad_shots_fail_alone_with_file_and_frame(project, client, shots, reference):
     bad = shots["a"].copy()
-    bad[17, 5, 1] = np.nan                      # frame 17: in the second chunk of 16 frames
+    bad[17, 5, 1] = np.nan                      # frame 17: in the third chunk of 8 frames
     np.save(project / "shots" / "nan.npy", bad)
     write_animation(project / "shots" / "few.pc2", shots["a"][:, :100])      # wrong vertex count
     (project / "shots" / "junk.pc2").write_bytes(b"POINTCACHE2\0" + os.urandom(40))   # unreadable
@@ -236,8 +241,7 @@ def test_bad_shots_fail_alone_with_file_and_frame(project, client, shots, refere
     assert not report.ok
     # the failed jobs left nothing: no output, no side file, no parts, no temporaries
     assert _files(project) == _expected_files([(s, t) for s in "abc" for t in ("hero", "villain")])
-    np.testing.assert_allclose(read_animation(project / "out" / "hero" / "a.npy"), reference("hero", _shot_file(project, "a")),
-                               rtol=0, atol=TOL64 * 20)
+    _assert_close(read_animation(project / "out" / "hero" / "a.npy"), reference("hero", _shot_file(project, "a")))
     data = json.loads((project / "out" / "batch-report.json").read_text())
     assert data["summary"]["failed"] == 6 and data["summary"]["done"] == 6
 
@@ -272,7 +276,7 @@ def test_interrupted_batch_rerun_redoes_only_what_was_not_finished(project, clie
 
 def test_killed_worker_still_completes_with_no_partial_file(project, shots, reference):
     """A real 2-process cluster (the default kind); one worker process is SIGKILLed mid-batch."""
-    _manifest(project, chunk_frames=6)
+    _manifest(project, chunk_frames=5)
     killed = []
     with batch.local_cluster(2) as cluster, Client(cluster, set_as_default=False) as c:
         pids = c.run(os.getpid)
@@ -288,8 +292,7 @@ def test_killed_worker_still_completes_with_no_partial_file(project, shots, refe
     assert report.ok and report.count("done") == 6
     for t in ("hero", "villain"):
         for s in "abc":
-            np.testing.assert_allclose(read_animation(project / "out" / t / f"{s}.npy"), reference(t, _shot_file(project, s)),
-                                       rtol=0, atol=TOL64 * 20)
+            _assert_close(read_animation(project / "out" / t / f"{s}.npy"), reference(t, _shot_file(project, s)))
     assert _files(project) == _expected_files([(s, t) for s in "abc" for t in ("hero", "villain")])
 
 

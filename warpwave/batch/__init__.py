@@ -8,14 +8,15 @@ manifest's folder::
 
     [source]
     neutral = "actor_neutral.obj"     # the face the shots animate (any mesh format warpwave reads)
-    # landmarks = "actor_landmarks.json"   # for targets of another topology (issue 13)
+    # landmarks = "actor_landmarks.json"   # {name: vertex index}; built in for the ICT face
     # levels = 3                      # subdivision levels of the source remesh (default 3)
     # base_faces = 180                # approximate base-mesh faces (default: the remesher's)
+    # allow_bad_remesh = false        # go on when the remesh fails its quality check
 
     [[targets]]
     name = "hero"                     # used in the output names: letters, digits, - and _ are safest
-    neutral = "hero_neutral.obj"      # same topology as the source (or another one with landmarks)
-    # landmarks = "hero_landmarks.json"
+    neutral = "hero_neutral.obj"      # the source's topology, or another one with landmarks
+    # landmarks = "hero_landmarks.json"   # needed for another topology: {name: vertex index}
     # scale = "length"                # "length" | "area" | a positive number
     # details = "global"              # "global" | "local"
     # frames = "principal"            # "principal" | "edge"

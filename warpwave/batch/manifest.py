@@ -21,7 +21,7 @@ __all__ = ["Manifest", "SourceSpec", "TargetSpec", "ShotSpec", "ManifestError", 
 OUTPUT_FORMATS = ("pc2", "mdd", "npy", "npz", "usd", "glb")
 
 _TOP = {"source", "targets", "shots", "output", "options"}
-_SOURCE = {"neutral", "landmarks", "levels", "base_faces"}
+_SOURCE = {"neutral", "landmarks", "levels", "base_faces", "allow_bad_remesh"}
 _METHOD = {"scale", "details", "frames", "residual"}           # FaceRetargeter options a target may set
 _TARGET = {"name", "neutral", "landmarks", "levels", "base_faces"} | _METHOD
 _SHOT = {"files", "targets"}
@@ -45,6 +45,7 @@ class SourceSpec:
     landmarks: str | None = None
     levels: int = 3
     base_faces: int | None = None
+    allow_bad_remesh: bool = False
 
 
 @dataclass(frozen=True)
@@ -266,7 +267,10 @@ def parse_manifest(data: dict, path: str) -> Manifest:
         neutral=c.file(src["neutral"], "source.neutral"),
         landmarks=c.file(src["landmarks"], "source.landmarks") if "landmarks" in src else None,
         levels=c.positive_int(src.get("levels", 3), "source.levels"),
-        base_faces=c.positive_int(src["base_faces"], "source.base_faces") if "base_faces" in src else None)
+        base_faces=c.positive_int(src["base_faces"], "source.base_faces") if "base_faces" in src else None,
+        allow_bad_remesh=src.get("allow_bad_remesh", False))
+    if not isinstance(source.allow_bad_remesh, bool):
+        c.fail("source.allow_bad_remesh", f"expected true or false, got {source.allow_bad_remesh!r}")
 
     raw_targets = data["targets"]
     if not isinstance(raw_targets, list) or not raw_targets:

@@ -127,18 +127,28 @@ def _pairs(m: Manifest, s_v: np.ndarray, s_f: np.ndarray) -> dict[str, _Pair]:
     return pairs
 
 
-def _landmarks(m: Manifest, t: TargetSpec, nt: int, ns: int):
-    """Landmarks for a target of another topology (issue 13), read with warpwave.io.read_landmarks."""
+def _landmarks(m: Manifest, t: TargetSpec, nt: int, ns: int) -> dict:
+    """Landmarks for a target of another topology: ``{"target": ..., "source": ... or None}`` read with
+    warpwave.io.read_landmarks (JSON ``{name: vertex index}``; the source's are built in for the ICT
+    face), as ``warpwave retarget --target-landmarks`` reads them."""
+    if t.landmarks is None:
+        raise ManifestError(f"{t.neutral}: target {t.name!r} has another topology than the source "
+                            f"{m.source.neutral} ({nt} against {ns} vertices, or other faces): give it "
+                            f"landmarks = \"T.json\" ({{name: vertex index}}; for a source other than the ICT "
+                            f"face also [source] landmarks)")
     try:
         from ..io import read_landmarks
     except ImportError:
         raise ManifestError(f"{t.neutral}: target {t.name!r} has another topology than the source "
-                            f"{m.source.neutral} ({nt} and {ns} vertices or different faces); this warpwave "
-                            f"retargets onto the source's topology only") from None
-    if t.landmarks is None or m.source.landmarks is None:
-        raise ManifestError(f"{t.neutral}: target {t.name!r} has another topology than the source; give "
-                            f"landmarks for both ([source] landmarks and the target's landmarks)")
-    return (read_landmarks(m.source.landmarks), read_landmarks(t.landmarks))
+                            f"{m.source.neutral}; this warpwave cannot read landmarks (warpwave.io.read_landmarks) "
+                            f"and retargets onto the source's topology only") from None
+
+    def read(path):
+        try:
+            return read_landmarks(path)
+        except (OSError, ValueError) as e:
+            raise ManifestError(f"{path}: cannot read landmarks: {tasks.one_line(e)}") from None
+    return {"target": read(t.landmarks), "source": None if m.source.landmarks is None else read(m.source.landmarks)}
 
 
 @dataclass
@@ -229,7 +239,8 @@ class _Execution:
             if p.remesh_key not in remeshes:
                 remeshes[p.remesh_key] = self.client.submit(
                     tasks.remesh_source, p.remesh_key, self.m.source.neutral, p.target.levels, p.target.base_faces,
-                    self.m.cache, key=f"warpwave-remesh-{p.remesh_key}", retries=self.m.retries)
+                    self.m.cache, self.m.source.allow_bad_remesh, key=f"warpwave-remesh-{p.remesh_key}",
+                    retries=self.m.retries)
             self.plan_futures[name] = self.client.submit(
                 tasks.build_plan, p.plan_key, remeshes[p.remesh_key], p.target.neutral, p.landmarks,
                 p.same_topology, p.options, self.m.cache, key=f"warpwave-plan-{p.plan_key}", retries=self.m.retries)

@@ -114,18 +114,31 @@ class Broken:
     reason: str
 
 
-def remesh_source(key: str, path: str, levels: int, base_faces: int | None, cache_dir: str | None = None):
+def remesh_source(key: str, path: str, levels: int, base_faces: int | None, cache_dir: str | None = None,
+                  allow_bad_remesh: bool = False):
     """The :class:`~warpwave.Remesh` of the source neutral ``path`` (cached by ``key`` in this process
-    and in ``cache_dir``), or Broken."""
+    and in ``cache_dir``), or Broken. A semi-regular source (as warpwave writes it) is its own remesh,
+    as in ``warpwave retarget``; a remesh whose quality check failed is Broken unless
+    ``allow_bad_remesh``."""
     def build():
-        from ..remesher import remesh
+        from ..hierarchy import Hierarchy
+        from ..remesher import remesh, semi_regular_remesh
         v, f = read_face(path, "source neutral")
+        h = Hierarchy.from_finest(f)
+        if h is not None:
+            return semi_regular_remesh(h, v)
         BUILDS["remesh"] += 1
         return remesh(v, f, levels=levels, base_faces=base_faces)
     try:
-        return cached(key, lambda: disk_cached(cache_dir, f"remesh-{key}", build))
+        rm = cached(key, lambda: disk_cached(cache_dir, f"remesh-{key}", build))
     except ValueError as e:
         return Broken(f"{path}: cannot remesh the source: {one_line(e)}")
+    q = rm.quality
+    if q is not None and not getattr(q, "ok", True) and not allow_bad_remesh:
+        reasons = "; ".join(getattr(q, "reasons", []) or ["quality check failed"])
+        return Broken(f"{path}: the remesh is not good enough ({reasons}); try base_faces or levels, or "
+                      f"allow_bad_remesh = true in [source]")
+    return rm
 
 
 @dataclass
@@ -158,9 +171,12 @@ class Plan:
 
     def _build(self):
         BUILDS["plan"] += 1
-        # None: the source's topology (vertices correspond by index); faces: another topology
-        faces = None if self.same_topology else self.target_faces
-        return self.remesh.retargeter(self.target_vertices, faces, self.landmarks, **self.options)
+        if self.same_topology:         # the vertices correspond by index
+            return self.remesh.retargeter(self.target_vertices, **self.options)
+        # another topology: corresponded through landmarks (Remesh.transfer), once per pair
+        return self.remesh.retargeter(self.target_vertices, self.target_faces, self.landmarks["target"],
+                                      transfer_options={"source_landmarks": self.landmarks["source"]},
+                                      **self.options)
 
     def get(self):
         if self.error is not None:
