@@ -373,3 +373,19 @@ def test_gpu_jobs_need_a_gpu_worker(project, client):
     _manifest(project, extra='device = "cuda"')
     with pytest.raises(ValueError, match="no worker of the cluster declares a GPU resource"):
         batch.run(project / "batch.toml", client=client)
+
+
+def test_warp_plans_are_built_on_the_workers(project, client, reference):
+    """backend = "warp": the plan holds Warp buffers that do not pickle; it travels as its recipe and
+    each worker process builds it once (float32 output: 1e-5 of the coordinates, Warp's float32)."""
+    _manifest(project, files='"shots/b.npy"', extra='backend = "warp"')
+    report = batch.run(project / "batch.toml", client=client)
+    assert report.ok and report.count("done") == 2
+    for t in ("hero", "villain"):
+        out = read_animation(project / "out" / t / "b.npy")
+        ref = reference(t, _shot_file(project, "b"))
+        assert out.dtype == np.float32
+        np.testing.assert_allclose(out, ref, rtol=0, atol=1e-5 * np.abs(ref).max())
+    plan = tasks.Plan("k", None, np.zeros((3, 3)), np.zeros((1, 3), np.int32), None, True, {"backend": "warp"},
+                      _built=object())
+    assert "_built" in plan.__getstate__() and plan.__getstate__()["_built"] is None
