@@ -617,8 +617,8 @@ def _batch_progress(quiet: bool):
             state["jobs"] += 1
             if not tty:
                 what = job.state + (f": {job.reason}" if job.reason else "")
-                print(f"batch: {job.shot} -> {job.target} {what} ({done}/{total} frames)", file=sys.stderr,
-                      flush=True)
+                count = f" ({done}/{total} frames)" if job.state in ("done", "failed") and total else ""
+                print(f"batch: {job.shot} -> {job.target} {what}{count}", file=sys.stderr, flush=True)
 
     def close():
         if state["bar"] is not None:
