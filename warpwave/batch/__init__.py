@@ -20,7 +20,7 @@ manifest's folder::
     # scale = "length"                # "length" | "area" | a positive number
     # details = "global"              # "global" | "local"
     # frames = "principal"            # "principal" | "edge"
-    # residual = true                 # carry the residual level (DESIGN.md §10)
+    # residual = true                 # carry the residual level (docs/design.md §10)
     # levels = 3                      # a remesh of the source at these levels for this target
 
     [[shots]]
