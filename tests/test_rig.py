@@ -3,7 +3,7 @@ through the public pipeline, written as .glb and .usda, reloaded by independent 
 few lines of struct/NumPy for glTF, usd-core's UsdSkel for USD), and blended.
 
 What must hold: weights x retargeted shapes + neutral = retargeting the same weighted source frame.
-In float64 that is the linearity of the map (1e-9 relative to the largest displacement; DESIGN §5,
+In float64 that is the linearity of the map (1e-9 relative to the largest displacement; docs/design.md §5,
 §10). The files store float32 (glTF accessors, USD point3f / vector3f), so a blend read back from a
 file is within a float32 bound of the float64 retarget; the bound is derived where it is used.
 """

@@ -188,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="landmarks of the source, same JSON form (default: the built-in ICT landmarks when S "
                         "is the ICT face topology)")
     r.add_argument("--no-residual", dest="residual", action="store_false",
-                   help="drop the residual level (the motion the semi-regular mesh cannot hold; DESIGN "
+                   help="drop the residual level (the motion the semi-regular mesh cannot hold; docs/design.md "
                         "§10): the paper's map alone")
     r.add_argument("--allow-bad-remesh", action="store_true",
                    help="go on when the remesher's quality check fails (flipped faces, faces in holes, "

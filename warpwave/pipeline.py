@@ -24,7 +24,15 @@ neutral surfaces times the scale ``s`` for ``details="local"`` (as the local det
 through ``C`` for a target of another topology. The whole map stays linear in ``D``, a zero
 displacement still returns ``Y0`` exactly, and a face retargeted onto itself (or onto any target of its
 topology with ``s = 1`` and identical base frames) gets ``D`` back exactly: ``T_s d + r = D``.
-``residual=False`` gives the paper's map alone (what ``to_original(retarget(sample(X)))`` computed).
+
+Contacts (docs/design.md §10). Near the lid and lip contours (a band along each inner hole's boundary,
+weight ``w`` 1 on the contour and 0 at :data:`CONTACT_BAND` hole widths) the source displacement itself
+is carried, like the details: ``Y = Y0 + (1 - w) (T_t e + M C r) + w M C D``. The wavelet retarget
+turns and scales base displacements by the change of frames between the faces, which is right for the
+face as a whole but leaves lids open after a blink and can push lips through each other in a press;
+in the band the two sides of a gap move as the source's do, so they meet where the source's meet.
+Still linear in ``D``. ``residual=False, contacts=False`` gives the paper's map alone (what
+``to_original(retarget(sample(X)))`` computed).
 """
 from __future__ import annotations
 
@@ -55,6 +63,7 @@ class FaceRetargeter:
         of the source's topology ``target`` shares the source's ``S`` and ``T``).
     retargeter : the fine-level :class:`~warpwave.Retargeter` (its ``plan``, ``scale``, frames).
     residual : bool, whether the residual level is carried.
+    contact_weights : (V_t,) float64 contact-band weights ``w`` in [0, 1], or None (no band).
     residual_maps : (V_t, 3, 3) float64 per-target-vertex maps of the residual (local details), or None
         (global details: the residual is copied).
     source_map : (V_t, V_s) CSR float64, ``C``.
@@ -132,7 +141,7 @@ class FaceRetargeter:
             **transfer_options)``.
         landmarks : for another topology, see :func:`warpwave.correspondence.transfer`; ignored for the
             source's topology (the vertices correspond by index).
-        options : ``residual`` (default True), ``backend`` ("scipy" | "warp"), ``device``,
+        options : ``residual`` (default True), ``contacts`` (default True), ``backend`` ("scipy" | "warp"), ``device``,
             ``chunk_frames`` and the :class:`~warpwave.Retargeter` options (scale, frames, details,
             lifting, disk, max_twist).
         """

@@ -1,7 +1,7 @@
 """Blendshape rigs: retarget a set of named shapes once each and write them as a rig for DCC tools
 and engines (glTF morph targets, USD UsdSkel blend shapes).
 
-The retargeting map is affine, ``T(S) = T0 + L (S - S0)`` (DESIGN.md §5, §10), so a rig retargets
+The retargeting map is affine, ``T(S) = T0 + L (S - S0)`` (docs/design.md §5, §10), so a rig retargets
 exactly: for weights ``w``, ``T(S0 + sum_i w_i (S_i - S0)) = T0 + sum_i w_i (T(S_i) - T0)``. Each
 shape is retargeted once and the target's morph targets are ``T(S_i) - T0``; a tool that blends
 them with any weights gets what retargeting the blended source frame would give.
