@@ -16,9 +16,10 @@ from .arcs import LoopArcs
 from .flatten import signed_areas
 from .locate import locate
 
-__all__ = ["BaseMesh", "BaseBuilder", "sample_boundary"]
+__all__ = ["BaseMesh", "BaseBuilder", "sample_boundary", "canonical_faces"]
 
 MIN_ANGLE = 30.0          # Triangle's quality bound in degrees (its guarantee holds up to ~33.8)
+SNAP = 2.0 ** -11         # grid of Triangle's input points, a fraction of the parameter domain's extent
 
 
 @dataclass
@@ -52,6 +53,21 @@ def sample_boundary(arcs: LoopArcs, anchors: list[np.ndarray], spacing: float, m
             pts.append(a + (b - a) * np.arange(m) / m)
         out.append(np.mod(np.concatenate(pts), length))
     return out
+
+
+def snap_to_grid(p: np.ndarray) -> np.ndarray:
+    """(N, 2) points rounded to a power-of-two grid of about ``SNAP`` of the domain's extent (but no more
+    than an eighth of the closest pair), so that Triangle, whose output is a deterministic function of
+    its input bits, gets the same input when the parameterisation moves by float noise (Triangle's
+    quality refinement places off-centres at exactly the angle bound, so its later tests tie and a
+    change of 1e-7 in a point added or removed a base vertex). A point changes only where noise carries
+    a coordinate across a grid line: about 2 * noise / grid per coordinate."""
+    from scipy.spatial import cKDTree
+
+    extent = float(np.ptp(p, axis=0).max())
+    closest = float(cKDTree(p).query(p, k=2)[0][:, 1].min())
+    grid = 2.0 ** np.floor(np.log2(min(SNAP * extent, closest / 8)))
+    return np.round(p / grid) * grid
 
 
 def _chords_cross(p: np.ndarray, seg: np.ndarray) -> np.ndarray:
@@ -135,7 +151,8 @@ class BaseBuilder:
 
     def __init__(self, uv, faces, area3, arcs: LoopArcs, samples, fills, hole_loops):
         self.uv, self.faces, self.area3, self.arcs = uv, faces, area3, arcs
-        self.p, self.seg, self.chords, self.loop_in, self.s_in = _polygons(arcs, uv, samples)
+        p, self.seg, self.chords, self.loop_in, self.s_in = _polygons(arcs, uv, samples)
+        self.p = snap_to_grid(p)
         self.holes = _hole_points(uv, fills, self.p, self.seg, self.loop_in, hole_loops)
         self.face_centroids = uv[faces].mean(axis=1)
 
@@ -209,10 +226,22 @@ class BaseBuilder:
         return BaseMesh(uv=uv, faces=faces, loop=loop, s=s, tri=out, chords=self.chords)
 
 
+def canonical_faces(faces: np.ndarray) -> np.ndarray:
+    """(F, 3) the same triangles in an order that depends on the vertex ids only: each rotated (its
+    orientation kept) to start at its smallest id, rows sorted. Triangle lists the same triangulation
+    in an order that follows its floating-point history, so a change at the noise level reorders it."""
+    f = np.asarray(faces)
+    r = np.argmin(f, axis=1)
+    f = np.stack([f[np.arange(len(f)), (r + k) % 3] for k in range(3)], axis=1)
+    return f[np.lexsort((f[:, 2], f[:, 1], f[:, 0]))]
+
+
 def _run_triangle(tri_in: dict, opts: str) -> dict:
     import triangle
 
     out = triangle.triangulate(tri_in, "Q" + opts)
     if "triangles" not in out or len(out["triangles"]) == 0:
         raise ValueError("Triangle produced no base triangles")
+    # Per-triangle refinement limits are given in this order, and Triangle's refinement follows it.
+    out["triangles"] = canonical_faces(out["triangles"]).astype(np.int32)
     return out

@@ -19,6 +19,13 @@ from ..mesh import face_areas
 
 __all__ = ["hole_corners", "zipper_fill", "parameterize", "signed_areas"]
 
+# Decisions on lengths are made with a tolerance well above float noise, so that the same mesh written
+# with 6 decimals and read back (a change of ~1e-8 of the diagonal) takes the same decisions. A
+# symmetric mesh gives exact ties (ICT's lips: vertices at the same arc fraction on both sides, which
+# 1e-16 of rounding turned into either order); 1e-5 is ~100x the arc-fraction change of a 1e-7-diagonal
+# perturbation of a small hole and well under the spacing of real vertex arc fractions.
+TIE = 1e-5
+
 
 def loop_lengths(v: np.ndarray, loops: list[np.ndarray]) -> np.ndarray:
     """(L,) float64 3D perimeter of each loop."""
@@ -26,11 +33,14 @@ def loop_lengths(v: np.ndarray, loops: list[np.ndarray]) -> np.ndarray:
 
 
 def hole_corners(v: np.ndarray, loop: np.ndarray) -> tuple[int, int]:
-    """Positions ``i < j`` in ``loop`` of its two farthest-apart vertices (the mouth or eye corners)."""
+    """Positions ``i < j`` in ``loop`` of its two farthest-apart vertices (the mouth or eye corners).
+
+    Pairs within ``TIE`` (relative) of the largest distance count as tied; the first in loop order wins."""
     p = v[loop]
     d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
-    i, j = np.unravel_index(int(np.argmax(d)), d.shape)
-    return int(min(i, j)), int(max(i, j))
+    d = np.triu(d, 1)
+    i, j = np.argwhere(d >= d.max() * (1 - TIE))[0]        # row-major: the smallest (i, j)
+    return int(i), int(j)
 
 
 def zipper_fill(v: np.ndarray, loop: np.ndarray) -> np.ndarray:
@@ -50,7 +60,9 @@ def zipper_fill(v: np.ndarray, loop: np.ndarray) -> np.ndarray:
     tris = []
     ia = ib = 0
     while ia < len(a) - 1 or ib < len(b) - 1:
-        if ib == len(b) - 1 or (ia < len(a) - 1 and sa[ia + 1] <= sb[ib + 1]):
+        # Ties (within TIE of the normalised arc) advance side a: the order of equal arc fractions
+        # must not depend on their last bits.
+        if ib == len(b) - 1 or (ia < len(a) - 1 and sa[ia + 1] <= sb[ib + 1] + TIE):
             tri = (a[ia + 1], a[ia], b[ib])
             ia += 1
         else:
