@@ -42,3 +42,26 @@ def test_same_base_after_obj_round_trip_and_noise(shape, ict, ict_remesh3, tmp_p
         _same_base(remesh(noisy, f, levels=3), ref)
     print(f"{shape}: base {ref.quality.base_faces} faces, fine {ref.num_fine} vertices, the same after "
           f"the 6-decimal round trip")
+
+
+# ------------------------------------------------------------------------------------- OBJ NUL padding
+
+def test_obj_trailing_nul_padding_is_read(tmp_path):
+    """Exporters that pad files to a block size end them in NUL bytes: read as if they were not there."""
+    from warpwave.io.errors import AnimationFileError
+    from warpwave.io.obj import read_obj_positions
+
+    text = b"v 0 0 0\nv 1 0 0\nv 0 1 0.5\nf 1 2 3\n"
+    (tmp_path / "plain.obj").write_bytes(text)
+    want = read_obj(tmp_path / "plain.obj")
+    for name, data in {"padded": text + b"\0" * 509, "padded, no final line break": text[:-1] + b"\0" * 3}.items():
+        p = tmp_path / "padded.obj"
+        p.write_bytes(data)
+        got = read_obj(p)
+        np.testing.assert_array_equal(got[0], want[0], err_msg=name)
+        np.testing.assert_array_equal(got[1], want[1], err_msg=name)
+        np.testing.assert_array_equal(read_obj_positions(p), want[0], err_msg=name)
+    # A NUL inside the text is still binary content, named by its byte offset.
+    (tmp_path / "inner.obj").write_bytes(text[:8] + b"\0" + text[8:] + b"\0\0")
+    with pytest.raises(AnimationFileError, match="NUL byte at byte 8"):
+        read_obj(tmp_path / "inner.obj")

@@ -14,6 +14,8 @@ Reading (bytes-based, NumPy only; no loader that splits vertices at UV seams):
   a face with fewer than 3 corners, index 0, or an index outside the vertices is an
   :class:`AnimationFileError` naming the line. So is a file that ends inside a ``v`` or ``f``
   statement with no final line break (a truncated file would otherwise give a cut-short number).
+  NUL bytes at the end of the file (block padding some exporters write) are ignored; a NUL anywhere
+  before them is refused as binary content.
 
 Writing: ``v`` lines with ``%.9g`` for float32 (exact float32 round trip) and ``%.17g`` for float64
 (exact float64 round trip), then ``f`` lines (1-based), atomically.
@@ -89,13 +91,19 @@ def _split_lines(path, data: bytes):
     A file whose last ``v`` or ``f`` statement has no line break after it is refused as truncated:
     a number cut short (``-68.53`` -> ``-6``) would otherwise be read as a wrong value.
     """
+    # Some exporters pad the file to a block size with NUL bytes: trailing NULs end the text (the
+    # padding also says the writer finished, so the last line counts as complete). A NUL before the
+    # end is binary content.
+    padded = data.rstrip(b"\0")
+    padding = len(data) - len(padded)
+    data = padded
     nul = data.find(b"\0")
     if nul >= 0:
         raise AnimationFileError(path, f"contains a NUL byte at byte {nul}; a binary file, not an OBJ")
     if data.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte-order mark written by some Windows tools
         data = data[3:]
     lines = data.splitlines()
-    if lines and not data.endswith((b"\n", b"\r")):
+    if lines and not padding and not data.endswith((b"\n", b"\r")):
         last = _strip_comment(lines[-1]).split()
         if last and last[0] in (b"v", b"f"):
             raise AnimationFileError(path, f"line {len(lines)}: the file ends inside a '{last[0].decode()}' "
