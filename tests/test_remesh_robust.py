@@ -65,3 +65,120 @@ def test_obj_trailing_nul_padding_is_read(tmp_path):
     (tmp_path / "inner.obj").write_bytes(text[:8] + b"\0" + text[8:] + b"\0\0")
     with pytest.raises(AnimationFileError, match="NUL byte at byte 8"):
         read_obj(tmp_path / "inner.obj")
+
+
+# ---------------------------------------------------------------------------------- the quality verdict
+
+def test_ict_remesh_is_ok(ict_remesh3):
+    q = ict_remesh3.quality
+    print(q.summary())
+    assert q.ok and q.reasons == [] and q.notes == []
+    assert q.refinement_stop == "met" and q.hole_fills == ("zipper",) * 3
+    d = q.as_dict()
+    assert d["ok"] is True and d["reasons"] == []
+
+
+@pytest.fixture(scope="module")
+def mediapipe():
+    """MediaPipe's canonical face model (Apache-2.0, tests/data/faces/mediapipe/README.md): 468 vertices,
+    898 triangles, one boundary loop (eyes and mouth are closed)."""
+    from pathlib import Path
+    return read_obj(Path(__file__).parent / "data" / "faces" / "mediapipe" / "canonical_face_model.obj")
+
+
+def test_mediapipe_three_levels_ok(mediapipe):
+    import warnings
+
+    v, f = mediapipe
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")              # an ok remesh warns nothing
+        r = remesh(v, f, levels=3)
+    print(r.quality.summary())
+    assert r.quality.ok and r.quality.flipped_normals == 0 and r.quality.min_angle_deg >= 2.0
+
+
+def test_mediapipe_four_levels_reported_not_ok(mediapipe):
+    """Issue 15: at 4 levels refinement stops at max_refinements with fine faces flipped against the
+    original triangle under them (where the lips fold shut: fine faces cross the crease), which was
+    silent. Now either every check holds or the verdict says which fails, with a warning."""
+    from warpwave.remesher import RemeshQualityWarning
+
+    v, f = mediapipe
+    with pytest.warns(RemeshQualityWarning) as rec:
+        r = remesh(v, f, levels=4)
+    q = r.quality
+    print(q.summary())
+    assert not q.ok
+    assert q.flipped_normals > 0 and any("flipped against the original triangle" in s for s in q.reasons)
+    assert q.refinement_stop == "max_refinements" and q.base_faces_failing > 0
+    assert any("max_refinements=6" in s for s in q.reasons)
+    assert "; ".join(q.reasons) in str(rec[0].message)
+    assert q.base_faces <= 4 * 180                   # the default max_base_faces
+
+
+# ------------------------------------------------------------------------------------------- the bounds
+
+def test_fine_level_bound_raises_before_building(mediapipe):
+    v, f = mediapipe
+    with pytest.raises(ValueError, match=r"levels=4 on a base of \d+ faces gives [\d,]+ fine vertices .* "
+                                         r"over max_fine_vertices=10,000; lower levels or base_faces"):
+        remesh(v, f, levels=4, max_fine_vertices=10_000)
+    with pytest.raises(ValueError, match="exceeds max_base_faces=100"):
+        remesh(v, f, base_faces=200, max_base_faces=100)
+    with pytest.raises(ValueError, match="max_fine_vertices must be an integer"):
+        remesh(v, f, max_fine_vertices=0)
+
+
+def test_fine_vertex_count_matches_the_hierarchy(ict_remesh3):
+    from warpwave.remesher import fine_vertex_count
+
+    h = ict_remesh3.hierarchy
+    for levels in range(h.levels + 1):
+        assert fine_vertex_count(h.faces(0), levels) == h.num_vertices(levels)
+
+
+def test_refinement_stops_at_max_base_faces(mediapipe):
+    v, f = mediapipe
+    with pytest.warns(UserWarning, match="max_base_faces=220"):
+        r = remesh(v, f, levels=3, max_base_faces=220)
+    q = r.quality
+    assert q.base_faces <= 220 and q.refinement_stop == "max_base_faces" and not q.ok
+
+
+# ---------------------------------------------------------------------------------- hole fill fallback
+
+def _spike_sheet(n=8):
+    """A wavy grid with a 2 x 1 cell hole and a spike: one triangle on a hole edge, its apex 2 units
+    above the hole. A valid disk with one hole; the apex is a hole corner, and the zipper's first
+    triangle there repeats the spike (its diagonal is a mesh edge), which folded the flattening."""
+    x, y = np.meshgrid(np.arange(n + 1.0), np.arange(n + 1.0), indexing="ij")
+    v = np.c_[x.ravel(), y.ravel(), 0.1 * np.sin(x.ravel()) * np.cos(y.ravel())]
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    f = []
+    for i in range(n):
+        for j in range(n):
+            if 3 <= i < 5 and j == 3:
+                continue
+            a, b, c, d = idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]
+            f += [(a, b, c), (a, c, d)]
+    p, q = idx[4, 3], idx[5, 3]                     # a hole edge; the face below uses it as q -> p
+    v = np.vstack([v, [4.5, 3.5, 2.0]])
+    f.append((p, q, len(v) - 1))
+    return v, np.array(f, dtype=np.int32)
+
+
+def test_zipper_fold_falls_back_to_a_fan():
+    from warpwave.mesh import MeshTopology
+    from warpwave.remeshing.flatten import parameterize, zipper_fill
+
+    v, f = _spike_sheet()
+    rim, hole = MeshTopology.from_faces(f).boundary_loops
+    # The zipper alone folds this valid disk (what raised "may not be a disk with holes" before).
+    with pytest.raises(ValueError, match="folded"):
+        parameterize(v, np.vstack([f, zipper_fill(v, hole)]), rim)
+    r = remesh(v, f, levels=2, base_faces=40)
+    q = r.quality
+    print(q.summary())
+    assert q.hole_fills == ("fan",) and len(q.notes) == 1 and "fan" in q.notes[0]
+    assert q.loops_kept and q.faces_in_holes == 0
+    np.testing.assert_allclose(r.to_original(r.sample(v)), v, atol=1e-9)

@@ -30,6 +30,7 @@ and degenerate faces raise ValueError.
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 import scipy.sparse as sp
@@ -41,10 +42,10 @@ from .remeshing.arcs import LoopArcs
 from .remeshing.base import BaseBuilder, BaseMesh, sample_boundary
 from .remeshing.checks import check_mesh
 from .remeshing.fine import fine_parameter_points, inverse_map, surface_map
-from .remeshing.flatten import hole_corners, loop_lengths, parameterize, signed_areas, zipper_fill
+from .remeshing.flatten import flatten, hole_corners, loop_lengths, signed_areas
 from .remeshing.locate import locate
 
-__all__ = ["remesh", "Remesh", "RemeshQuality", "semi_regular_remesh"]
+__all__ = ["remesh", "Remesh", "RemeshQuality", "RemeshQualityWarning", "semi_regular_remesh", "fine_vertex_count"]
 
 RemeshQuality = q.RemeshQuality
 
@@ -54,6 +55,14 @@ FACE_CAP = 1.5                    # the fit criterion stops refining at FACE_CAP
 # that refinement rounds have room to add faces and the result stays in it.
 DEFAULT_BASE_FACES = 180
 DEFAULT_FACE_CAP = 300
+BASE_FACE_BOUND = 4               # refinement never grows the base past 4 * base_faces (max_base_faces)
+# ~2 kB of peak memory per fine face were measured (ICT crop, 5 levels: 191,488 faces, 540 MB RSS), so
+# 500k fine vertices (~1M faces) is about 2 GB; ICT at 6 levels (~390k vertices) stays under it.
+DEFAULT_MAX_FINE_VERTICES = 500_000
+
+
+class RemeshQualityWarning(UserWarning):
+    """A remesh was returned whose quality is not ok (``Remesh.quality.reasons`` says why)."""
 
 
 class Remesh:
@@ -182,7 +191,8 @@ def _apply(m: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
 
 
 def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
-           hausdorff_target: float = 0.004, max_refinements: int = 6) -> Remesh:
+           hausdorff_target: float = 0.004, max_refinements: int = 6, max_base_faces: int | None = None,
+           max_fine_vertices: int = DEFAULT_MAX_FINE_VERTICES) -> Remesh:
     """Remesh an open manifold triangle mesh (a disk with holes) to subdivision connectivity.
 
     Parameters
@@ -196,32 +206,52 @@ def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
         angle under 2 degrees), at most ``max_refinements`` rounds. Base faces where an original
         vertex's position round trip exceeds half a median edge are refined too, while the base
         stays under 1.5 * base_faces (300 by default).
+    max_base_faces : refinement never grows the base past this many faces (default
+        ``4 * base_faces``, 720 for the default target); where it would, refinement stops and the
+        quality says so (not ok if the criteria still fail).
+    max_fine_vertices : bound on the finest level's vertex count (its memory: about 2 kB per fine
+        face were measured). A first base that already exceeds it at ``levels`` raises ValueError
+        before the fine level is built; refinement stops short of it (as for ``max_base_faces``).
 
-    Returns a :class:`Remesh`; ValueError on unsupported input (see the module docstring).
+    Returns a :class:`Remesh` whose ``quality.ok`` says whether every requirement holds (and
+    ``quality.reasons`` why not); when it is not ok, a :class:`RemeshQualityWarning` is issued with the
+    reasons. ValueError on unsupported input (see the module docstring) or a bound exceeded.
     """
     t0 = (time.perf_counter(), time.process_time())
     if not (np.isfinite(hausdorff_target) and hausdorff_target > 0):
         raise ValueError(f"hausdorff_target must be a positive fraction of the diagonal, got {hausdorff_target!r}")
-    if isinstance(max_refinements, bool) or not isinstance(max_refinements, (int, np.integer)) or max_refinements < 0:
-        raise ValueError(f"max_refinements must be an integer >= 0, got {max_refinements!r}")
-    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or levels < 1:
-        raise ValueError(f"levels must be an integer >= 1, got {levels!r}")
+    _check_count("max_refinements", max_refinements, 0)
+    _check_count("levels", levels, 1)
     n_target = DEFAULT_BASE_FACES if base_faces is None else int(base_faces)
     if n_target < 2:
         raise ValueError(f"base_faces must be >= 2, got {base_faces!r}")
+    face_bound = BASE_FACE_BOUND * n_target if max_base_faces is None else max_base_faces
+    _check_count("max_base_faces", face_bound, 2)
+    _check_count("max_fine_vertices", max_fine_vertices, 3)
+    if n_target > face_bound:
+        raise ValueError(f"base_faces={n_target} exceeds max_base_faces={face_bound}; raise max_base_faces or "
+                         "lower base_faces")
+    levels = int(levels)
     v, f, topo = check_mesh(vertices, faces)
     ctx = _Context.build(v, f, topo)
     builder = ctx.builder(ctx.area3.sum() / n_target)
     base = _base_near_count(builder, 1.0 / n_target, n_target)
+    nv = fine_vertex_count(base.faces, levels)
+    if nv > max_fine_vertices:
+        raise ValueError(f"levels={levels} on a base of {len(base.faces)} faces gives {nv:,} fine vertices "
+                         f"({len(base.faces) * 4 ** levels:,} faces), over max_fine_vertices={max_fine_vertices:,}; "
+                         "lower levels or base_faces, or raise max_fine_vertices")
     cap = DEFAULT_FACE_CAP if base_faces is None else int(FACE_CAP * n_target)
     rounds = 0
+    stop = "met"
     while True:
-        fine = _fine(ctx, base, int(levels))
-        checks = _assess(ctx, fine, int(levels))
-        if rounds >= max_refinements:
-            break
-        must, fit = _bad_base_faces(ctx, base, checks, int(levels), hausdorff_target)
+        fine = _fine(ctx, base, levels)
+        checks = _assess(ctx, fine, levels)
+        must, fit = _bad_base_faces(ctx, base, checks, levels, hausdorff_target)
         if must.size == 0 and fit.size == 0:
+            break
+        if rounds >= max_refinements:
+            stop = "max_refinements"
             break
         finer = builder.refine(base, np.union1d(must, fit))
         if len(finer.faces) > cap:
@@ -229,11 +259,37 @@ def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
             if must.size == 0:
                 break
             finer = builder.refine(base, must)
+        if len(finer.faces) > face_bound:
+            stop = "max_base_faces"
+            break
+        if fine_vertex_count(finer.faces, levels) > max_fine_vertices:
+            stop = "max_fine_vertices"
+            break
         base = finer
         rounds += 1
-    quality = _measure(ctx, base, fine, checks, int(levels), rounds, t0)
+    limits = dict(max_refinements=max_refinements, max_base_faces=face_bound, max_fine_vertices=max_fine_vertices)
+    quality = _measure(ctx, base, fine, checks, levels, rounds, t0, hausdorff_target=hausdorff_target,
+                       stop=stop, stop_limit=limits.get(stop, 0), failing=int(must.size))
+    if not quality.ok:
+        warnings.warn(RemeshQualityWarning("remesh is not ok: " + "; ".join(quality.reasons)), stacklevel=2)
     return Remesh(fine["hierarchy"], fine["x"], fine["p"], fine["S"], fine["T"], v, base, fine["centroid_tri"],
                   quality, faces=f)
+
+
+def _check_count(name: str, value, lowest: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lowest:
+        raise ValueError(f"{name} must be an integer >= {lowest}, got {value!r}")
+
+
+def fine_vertex_count(base_faces: np.ndarray, levels: int) -> int:
+    """Vertices of the semi-regular mesh ``levels`` refinements above the base (F0, 3): each level adds
+    one vertex per edge (V' = V + E, E' = 2E + 3F, F' = 4F), computed before anything is allocated."""
+    f = np.asarray(base_faces)
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    nv, ne, nf = len(np.unique(f)), len(np.unique(e, axis=0)), len(f)
+    for _ in range(levels):
+        nv, ne, nf = nv + ne, 2 * ne + 3 * nf, 4 * nf
+    return int(nv)
 
 
 class _Context:
@@ -246,9 +302,9 @@ class _Context:
         loops = topo.boundary_loops
         c.outer = int(np.argmax(loop_lengths(v, loops)))
         c.holes = [l for l in range(len(loops)) if l != c.outer]
-        c.fills = [zipper_fill(v, loops[l]) for l in c.holes]
+        c.uv_filled, c.fills, c.fill_kinds = flatten(v, f, loops, c.outer)
         c.filled = np.vstack([f] + c.fills).astype(np.int32)
-        c.uv = parameterize(v, c.filled, loops[c.outer])
+        c.uv = c.uv_filled[:v.shape[0]]           # the real vertices (fans add virtual centres after them)
         c.arcs = LoopArcs.build(v, loops)
         c.area3 = face_areas(v, f)
         c.orig_loop = np.full(v.shape[0], -1, dtype=np.int64)
@@ -274,7 +330,7 @@ class _Context:
                 pieces.append(3)
         samples = sample_boundary(self.arcs, anchors, spacing, pieces)
         # Budget: each face's share of the total 3D area, so the base area target is 1 / base_faces.
-        return BaseBuilder(self.uv, self.f, self.area3 / self.area3.sum(), self.arcs, samples, self.fills,
+        return BaseBuilder(self.uv_filled, self.f, self.area3 / self.area3.sum(), self.arcs, samples, self.fills,
                            self.holes)
 
 
@@ -300,7 +356,7 @@ def _fine(ctx: _Context, base: BaseMesh, levels: int) -> dict:
     S = surface_map(p, loop, s, ctx.uv, ctx.f, ctx.arcs)
     x = S @ ctx.v
     T = inverse_map(p, loop, s, h.faces(levels), ctx.uv, ctx.orig_loop, ctx.arcs)
-    tri, inside = q.centroid_faces(p, h.faces(levels), ctx.uv, ctx.filled)
+    tri, inside = q.centroid_faces(p, h.faces(levels), ctx.uv_filled, ctx.filled)
     return dict(hierarchy=h, p=p, loop=loop, s=s, S=S.tocsr(), T=T.tocsr(), x=x,
                 centroid_tri=tri, centroid_inside=inside)
 
@@ -351,7 +407,7 @@ def _bad_base_faces(ctx: _Context, base: BaseMesh, checks: dict, levels: int, ta
 
 
 def _measure(ctx: _Context, base: BaseMesh, fine: dict, checks: dict, levels: int, rounds: int,
-             t0: tuple) -> RemeshQuality:
+             t0: tuple, *, hausdorff_target: float, stop: str, stop_limit: int, failing: int) -> RemeshQuality:
     h = fine["hierarchy"]
     x = fine["x"]
     n_loops, kept = q.loops_correspond(h.topology(levels), fine["loop"], len(ctx.arcs.loops))
@@ -370,4 +426,5 @@ def _measure(ctx: _Context, base: BaseMesh, fine: dict, checks: dict, levels: in
         hausdorff_orig_to_fine=float(checks["d_orig"].max()), neutral_round_trip=float(np.abs(back - ctx.v).max()),
         fit_p99=float(np.percentile(checks["fit"], 99) / ctx.median_edge), median_edge=ctx.median_edge,
         refinement_rounds=rounds, seconds=time.perf_counter() - t0[0],
-        cpu_seconds=time.process_time() - t0[1])
+        cpu_seconds=time.process_time() - t0[1], hausdorff_target=hausdorff_target, refinement_stop=stop,
+        refinement_limit=stop_limit, base_faces_failing=failing, hole_fills=tuple(ctx.fill_kinds))

@@ -17,7 +17,7 @@ import scipy.sparse.linalg as spla
 
 from ..mesh import face_areas
 
-__all__ = ["hole_corners", "zipper_fill", "parameterize", "signed_areas"]
+__all__ = ["hole_corners", "zipper_fill", "fan_fill", "flatten", "parameterize", "signed_areas"]
 
 # Decisions on lengths are made with a tolerance well above float noise, so that the same mesh written
 # with 6 decimals and read back (a change of ~1e-8 of the diagonal) takes the same decisions. A
@@ -73,6 +73,72 @@ def zipper_fill(v: np.ndarray, loop: np.ndarray) -> np.ndarray:
     return np.asarray(tris, dtype=np.int32).reshape(-1, 3)
 
 
+def fan_fill(loop: np.ndarray, centre: int) -> np.ndarray:
+    """(n, 3) int32 triangles closing the hole ``loop`` by a fan around a virtual ``centre`` vertex (an
+    index past the mesh's vertices). It never repeats an edge of the mesh (every new edge ends at the
+    centre), so the filled mesh stays a triangulated disk and the Tutte embedding cannot fold; it is the
+    fallback where the zipper folds (it squeezes sharp hole corners, DESIGN.md §9)."""
+    lp = np.asarray(loop, dtype=np.int64)
+    return np.stack([np.roll(lp, -1), lp, np.full(len(lp), centre)], axis=1).astype(np.int32)
+
+
+def _edge_keys(t: np.ndarray) -> np.ndarray:
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]).astype(np.int64), axis=1)
+    return e[:, 0] * (1 << 32) + e[:, 1]
+
+
+def _repeats_an_edge(fill: np.ndarray, loop: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether a fill of ``loop`` is no proper triangulation of it: a diagonal the mesh already has
+    (the filled mesh is then no simplicial disk and the flattening folds there), or an edge used
+    more often than a triangulated polygon uses it (loop edges once, diagonals twice)."""
+    lp = np.asarray(loop, dtype=np.int64)
+    ring = np.sort(np.stack([lp, np.roll(lp, -1)], axis=1), axis=1)
+    ring = ring[:, 0] * (1 << 32) + ring[:, 1]
+    keys, counts = np.unique(_edge_keys(fill), return_counts=True)
+    on_ring = np.isin(keys, ring)
+    return bool((counts[on_ring] != 1).any() or (counts[~on_ring] != 2).any()
+                or np.isin(keys[~on_ring], _edge_keys(faces)).any())
+
+
+def flatten(v: np.ndarray, faces: np.ndarray, loops: list[np.ndarray], outer: int, slim_iterations: int = 5):
+    """Fill every inner loop virtually and flatten the filled disk (see :func:`parameterize`).
+
+    Each hole gets a zipper fill, or a fan around a virtual centre vertex (its 3D point the loop's
+    mean) where the zipper repeats a mesh edge or folds the Tutte map (a valid disk whose flattening
+    folds only because of the remesher's own fill). Returns ``(uv (V + C, 2) float64, fills (list of
+    (k, 3) int32), kinds (list of "zipper" / "fan"))``, C the number of fans. Raises ValueError when the
+    map still folds with fans, which a disk with holes cannot do.
+    """
+    holes = [l for l in range(len(loops)) if l != outer]
+    kinds = ["fan" if _repeats_an_edge(zipper_fill(v, loops[l]), loops[l], faces) else "zipper" for l in holes]
+    for _ in range(3):
+        fills, centres = [], []
+        for l, kind in zip(holes, kinds):
+            if kind == "zipper":
+                fills.append(zipper_fill(v, loops[l]))
+            else:
+                fills.append(fan_fill(loops[l], v.shape[0] + len(centres)))
+                centres.append(v[loops[l]].mean(axis=0))
+        vf = np.vstack([v] + [c[None] for c in centres])
+        filled = np.vstack([faces] + fills).astype(np.int32)
+        tutte = parameterize(vf, filled, loops[outer], slim_iterations=0, check=False)
+        bad = signed_areas(tutte, filled) <= 0
+        if not bad.any():
+            return parameterize(vf, filled, loops[outer], slim_iterations), fills, kinds
+        touched = np.unique(filled[bad])
+        involved = [k for k, l in enumerate(holes) if kinds[k] == "zipper" and np.isin(loops[l], touched).any()]
+        if not involved:
+            involved = [k for k in range(len(holes)) if kinds[k] == "zipper"]
+        if not involved:
+            break
+        for k in involved:
+            kinds[k] = "fan"
+    i = int(np.flatnonzero(bad)[0])
+    where = "a real face" if i < len(faces) else "a fan fill"
+    raise ValueError(f"the parameterisation folded ({int(bad.sum())} triangles, first face {i}, {where}) even "
+                     "with fan fills in every hole; the mesh may not be a disk with holes")
+
+
 def _unit_arc(p: np.ndarray) -> np.ndarray:
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
     return s / s[-1]
@@ -104,12 +170,13 @@ def mean_value_laplacian(v: np.ndarray, f: np.ndarray) -> sp.csr_matrix:
     return (sp.diags(np.asarray(w.sum(axis=1)).ravel()) - w).tocsr()
 
 
-def parameterize(v: np.ndarray, f_filled: np.ndarray, rim: np.ndarray, slim_iterations: int = 5) -> np.ndarray:
+def parameterize(v: np.ndarray, f_filled: np.ndarray, rim: np.ndarray, slim_iterations: int = 5,
+                 check: bool = True) -> np.ndarray:
     """(V, 2) float64 parameter point of every vertex of the hole-filled mesh ``f_filled``.
 
     ``rim``: the outer loop (vertex indices, surface on its left); it goes onto a circle by 3D arc
     length with radius ``sqrt(area / pi)`` so that SLIM's isometric energy sees no global scale.
-    Raises ValueError if the result has a flipped or degenerate triangle.
+    Raises ValueError if the result has a flipped or degenerate triangle (``check``).
     """
     import igl
 
@@ -128,7 +195,7 @@ def parameterize(v: np.ndarray, f_filled: np.ndarray, rim: np.ndarray, slim_iter
                                    igl.SYMMETRIC_DIRICHLET, rim, np.asfortranarray(circle), 1e5)
         uv = np.ascontiguousarray(igl.slim_solve(data, slim_iterations))[:, :2]
     sa = signed_areas(uv, f_filled)
-    if (sa <= 0).any():
+    if check and (sa <= 0).any():
         i = int(np.flatnonzero(sa <= 0)[0])
         raise ValueError(f"the parameterisation folded ({int((sa <= 0).sum())} triangles, first face {i}); "
                          "the mesh may not be a disk with holes")

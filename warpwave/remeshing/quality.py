@@ -33,6 +33,12 @@ class RemeshQuality:
     (what mapping positions instead of displacements would cost, DESIGN.md §9).
     median_edge: median original edge length (the unit of round-trip errors). seconds / cpu_seconds:
     wall and process CPU time of the whole remesh. refinement_rounds: base rebuilds after the first.
+    hausdorff_target: the fraction of the diagonal asked for. refinement_stop: why refinement ended
+    ("met": no base face failed a must criterion, or only the fit criterion at its face cap;
+    "max_refinements", "max_base_faces" or "max_fine_vertices": that bound, whose value is
+    refinement_limit); base_faces_failing: base faces still failing a must criterion then.
+    hole_fills: per inner loop, the virtual fill used for the flattening ("zipper", or "fan" where the
+    zipper folded it). ``ok`` / ``reasons`` / ``notes``: the verdict (properties).
     """
 
     levels: int
@@ -58,6 +64,51 @@ class RemeshQuality:
     refinement_rounds: int
     seconds: float
     cpu_seconds: float
+    hausdorff_target: float = 0.004
+    refinement_stop: str = "met"
+    refinement_limit: int = 0
+    base_faces_failing: int = 0
+    hole_fills: tuple = ()
+
+    @property
+    def reasons(self) -> list[str]:
+        """Why the remesh is not ok (empty when it is): every requirement the remesher refines for that
+        the result still breaks, each as one sentence with its figure."""
+        out = []
+        if self.flipped_param:
+            out.append(f"{self.flipped_param} fine faces are flipped through the map (parameter domain)")
+        if self.flipped_normals:
+            out.append(f"{self.flipped_normals} fine faces are flipped against the original triangle under them")
+        if self.faces_in_holes:
+            out.append(f"{self.faces_in_holes} fine faces span a hole")
+        if self.faces_below_2deg or self.min_angle_deg < MIN_ANGLE_DEG:
+            out.append(f"min angle {self.min_angle_deg:.2f} deg is under the {MIN_ANGLE_DEG:g} deg bound "
+                       f"({self.faces_below_2deg} faces)")
+        if self.hausdorff_rel > self.hausdorff_target:
+            out.append(f"Hausdorff distance {100 * self.hausdorff_rel:.3f}% of the diagonal is over the target "
+                       f"{100 * self.hausdorff_target:.3f}%")
+        if not self.loops_kept or self.loops_fine != self.loops_original:
+            out.append(f"boundary loops lost: {self.loops_original} original, {self.loops_fine} fine, "
+                       f"one to one: {self.loops_kept}")
+        if self.refinement_stop != "met" and self.base_faces_failing:
+            out.append(f"refinement stopped at {self.refinement_stop}={self.refinement_limit} with "
+                       f"{self.base_faces_failing} base faces still failing the criteria")
+        return out
+
+    @property
+    def ok(self) -> bool:
+        """True when no requirement is broken (see :attr:`reasons`)."""
+        return not self.reasons
+
+    @property
+    def notes(self) -> list[str]:
+        """What the remesher did differently from its usual method (not failures)."""
+        out = []
+        for k, kind in enumerate(self.hole_fills):
+            if kind != "zipper":
+                out.append(f"inner loop {k}: the zipper fill repeats a mesh edge or folds the flattening; a {kind} "
+                           "fill was used for it")
+        return out
 
     @property
     def hausdorff_rel(self) -> float:
@@ -67,6 +118,7 @@ class RemeshQuality:
     def as_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in fields(self)}
         d["hausdorff_rel"] = self.hausdorff_rel
+        d["ok"], d["reasons"], d["notes"] = self.ok, self.reasons, self.notes
         return d
 
     def summary(self) -> str:
@@ -87,7 +139,8 @@ class RemeshQuality:
             f"({100 * self.hausdorff_orig_to_fine / d:.3f}%)",
             f"  neutral round trip max error {self.neutral_round_trip:.2e}; position round trip p99 "
             f"{100 * self.fit_p99:.1f}% of the median edge {self.median_edge:.4f}",
-        ])
+            "  ok" if self.ok else "  NOT OK: " + "; ".join(self.reasons),
+        ] + [f"  note: {n}" for n in self.notes])
 
 
 def face_min_angles(v: np.ndarray, f: np.ndarray) -> np.ndarray:
