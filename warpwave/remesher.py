@@ -18,8 +18,24 @@ Base faces that break the Hausdorff target, or hold a fine face flipped against 
 triangle under it, spanning a hole or with an angle under 2 degrees, are refined and the base
 rebuilt (a few rounds); so are, while the base stays under a face cap, base faces holding an
 original vertex whose position round trip ``|T S x - x|`` exceeds half a median edge (the lip
-corners, where expressions move most). Everything is deterministic: the same input gives the same
-base mesh and maps.
+corners, where expressions move most). Refinement is bounded: the base never grows past
+``max_base_faces`` (4 x the target) and a fine level over ``max_fine_vertices`` is refused with a
+ValueError before it is built.
+
+Deterministic, and not at the mercy of float noise: the same input gives the same base mesh and maps,
+and so does the same face written with 6 decimals and read back, or moved by a random 1e-7 of its
+diagonal (tests/test_remesh_robust.py). Ties in the hole fill are taken within a tolerance (a
+symmetric face has exact ties), Triangle's input points are snapped to a grid of 2^-11 of the domain
+and its faces put in a canonical order. A base decision changes only where noise carries one of those
+values across a grid line or tolerance, with a probability of about noise / grid per value.
+
+Honest: ``Remesh.quality.ok`` says whether the result meets every requirement (no flipped fine face,
+none spanning a hole, no angle under 2 degrees, Hausdorff under the target, every boundary loop kept,
+refinement not stopped by a bound with criteria failing), ``quality.reasons`` says which fail, and
+``remesh`` warns (:class:`RemeshQualityWarning`) when it is not ok. Where the zipper fill of a hole
+would fold the flattening (it repeats a mesh edge), a fan around a virtual centre is used for that hole
+and ``quality.notes`` says so; the "may not be a disk with holes" error is left for a map that folds
+with fans everywhere.
 
 Needs the ``remesh`` extra: libigl (SLIM, distance queries) and ``triangle``.
 
