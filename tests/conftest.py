@@ -45,3 +45,30 @@ def pytest_terminal_summary(terminalreporter):
         with open(path, "w") as fh:
             json.dump([dict(zip(("stage", "device", "max_abs_error", "bound", "ratio", "checks"), r))
                        for r in table], fh, indent=1)
+
+
+@pytest.fixture(scope="session")
+def retri_identity(ict):
+    """An ICT identity re-triangulated into another topology, with ground truth (conftest_correspond)."""
+    from conftest_correspond import retriangulated_identity
+    return retriangulated_identity(ict)
+
+
+@pytest.fixture(scope="session")
+def retri_identity_closed(ict):
+    """The same with the mouth and eye holes closed before re-triangulating."""
+    from conftest_correspond import retriangulated_identity
+    return retriangulated_identity(ict, closed=True)
+
+
+@pytest.fixture(scope="session")
+def retri_transfer(ict_remesh3, retri_identity):
+    """The ICT remesh's correspondence onto ``retri_identity`` (named landmarks, triangle points)."""
+    t = retri_identity
+    return ict_remesh3.transfer(t["vertices"], t["faces"], t["landmarks"])
+
+
+@pytest.fixture(scope="session")
+def retri_transfer_closed(ict_remesh3, retri_identity_closed):
+    t = retri_identity_closed
+    return ict_remesh3.transfer(t["vertices"], t["faces"], t["landmarks"])

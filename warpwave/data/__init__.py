@@ -6,7 +6,7 @@ from importlib import resources
 
 import numpy as np
 
-__all__ = ["ict_face", "ict_shape_names"]
+__all__ = ["ict_face", "ict_shape_names", "ict_landmarks", "ict_regions", "ICT_VERTEX_COUNT"]
 
 
 @lru_cache(maxsize=1)
@@ -32,3 +32,41 @@ def ict_face(shape: str = "generic_neutral_mesh") -> tuple[np.ndarray, np.ndarra
     if shape not in data or shape in ("faces", "names"):
         raise KeyError(f"unknown ICT shape {shape!r}; bundled: {', '.join(ict_shape_names())}")
     return data[shape].astype(np.float64), data["faces"].copy()
+
+
+ICT_VERTEX_COUNT = 9409
+
+
+@lru_cache(maxsize=1)
+def _landmarks() -> dict:
+    import json
+
+    return json.loads(resources.files(__name__).joinpath("ict_landmarks.json").read_text())
+
+
+def ict_landmarks() -> dict[str, int]:
+    """Named landmarks of the bundled ICT crop: name -> vertex index (0-based, < 9409).
+
+    ``mp68_00`` .. ``mp68_67``: the 68 Multi-PIE points (ICT-FaceKit README, MIT); ``mp68_AA_BB``: the
+    lid and lip contour vertex midway (along the surface) between Multi-PIE points AA and BB (eyes
+    36-41 and 42-47, outer lip 48-59, inner lip 60-67). Picture: docs/landmarks_ict.png; built by
+    tools/ict_landmarks.py.
+    """
+    return dict(_landmarks())
+
+
+@lru_cache(maxsize=1)
+def _regions() -> dict:
+    with resources.files(__name__).joinpath("ict_regions.npz").open("rb") as fh:
+        with np.load(fh) as npz:
+            return {k: np.unpackbits(npz[k])[:ICT_VERTEX_COUNT].astype(bool) for k in npz.files}
+
+
+def ict_regions() -> dict[str, np.ndarray]:
+    """Region masks of the bundled ICT crop: name -> (9409,) bool.
+
+    ``face`` (not ears, not neck), ``ears``, ``neck``, ``eye_rims`` and ``mouth_rim`` (within 1 cm of the
+    eye / mouth holes). Pass ``exclude=("ears", "neck")`` to :func:`warpwave.correspondence.transfer`
+    for a target that lacks them. Built by tools/ict_landmarks.py (the rules are in its docstring).
+    """
+    return {k: m.copy() for k, m in _regions().items()}

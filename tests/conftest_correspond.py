@@ -1,0 +1,66 @@
+"""Ground truth for the correspondence between faces of different topology (issue 13).
+
+``retriangulated_identity(ict, closed=False)`` builds an ICT identity (``neutral + 2 (identity000 -
+neutral)``) re-triangulated by gpytoolbox's isotropic remesher (Botsch & Kobbelt; MIT) to about 3,400
+vertices (``closed=True``: the mouth and eye holes filled first, about 3,700), and returns a dict:
+
+- ``vertices`` (V_t, 3), ``faces`` (F_t, 3) int64: the target;
+- ``gt_face`` (V_t,) int64, ``gt_bary`` (V_t, 3): each target vertex's point on the identity, in ICT
+  topology (face of ICT's ``faces``, barycentric), so ``gt_points(shape)`` gives it on any ICT shape
+  (identity + expression delta: the reference of a retargeted frame);
+- ``gt_valid`` (V_t,) bool: False for vertices on a hole fill (no ICT surface there);
+- ``landmarks``: dict name -> (triangle, barycentric) of the bundled ICT landmarks on the target;
+- ``identity`` (9409, 3): the identity in ICT topology.
+
+The session fixtures ``retri_identity`` / ``retri_identity_closed`` in tests/conftest.py cache them,
+and ``retri_transfer`` / ``retri_transfer_closed`` the ICT remesh's correspondence onto them.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+EDGE = 0.5      # target edge length (cm): ~2x ICT's median edge of the 2x identity, ~3,400 vertices
+
+
+def _fill_holes(v: np.ndarray, f: np.ndarray, loops: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Close each loop by a fan around its centroid (the remesher then spreads it evenly)."""
+    vs, fs = [v], [f]
+    n = len(v)
+    for lp in loops:
+        c = n
+        vs.append(v[lp].mean(axis=0)[None])
+        n += 1
+        # The loop runs with the surface on its left, so the fan (b, a, c) keeps the orientation.
+        fs.append(np.column_stack([np.roll(lp, -1), lp, np.full(len(lp), c)]))
+    return np.vstack(vs), np.vstack(fs)
+
+
+def retriangulated_identity(ict: dict, closed: bool = False) -> dict:
+    import gpytoolbox as gp
+
+    from warpwave.correspondence.closest import SurfaceQuery
+    from warpwave.data import ict_landmarks
+    from warpwave.mesh import MeshTopology
+
+    v, f = ict["neutral"], ict["faces"].astype(np.int64)
+    x = v + 2.0 * (ict["identity000"] - v)
+    src_v, src_f = x, f
+    if closed:
+        loops = sorted(MeshTopology.from_faces(f).boundary_loops, key=len)[:-1]     # not the outer rim
+        src_v, src_f = _fill_holes(x, f, loops)
+    tv, tf = gp.remesh_botsch(src_v, src_f.astype(np.int32), i=10, h=EDGE, project=True)
+    tf = tf.astype(np.int64)
+    face, _, bary, _ = SurfaceQuery(src_v, src_f).closest(tv)
+    valid = face < len(f)
+    face = np.where(valid, face, 0)
+    tq = SurfaceQuery(tv, tf)
+    lm = {}
+    for name, s in ict_landmarks().items():
+        t, _, b, _ = tq.closest(x[s][None])
+        lm[name] = (int(t[0]), [float(c) for c in b[0]])
+    return dict(vertices=tv, faces=tf, gt_face=face, gt_bary=bary, gt_valid=valid, landmarks=lm, identity=x)
+
+
+def gt_points(truth: dict, faces: np.ndarray, shape: np.ndarray) -> np.ndarray:
+    """(V_t, 3) each target vertex's ground-truth point on an ICT-topology shape (9409, 3)."""
+    return np.einsum("nk,nkd->nd", truth["gt_bary"], shape[faces[truth["gt_face"]]])

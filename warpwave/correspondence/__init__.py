@@ -1,0 +1,243 @@
+"""Correspondence between faces of different topology (DESIGN.md §11, issue 13).
+
+``transfer(source, vertices, faces, landmarks)`` puts the source remesh's finest semi-regular vertices on
+the target surface and returns a :class:`~warpwave.remesher.Remesh` of the target that shares the
+source's ``hierarchy``:
+
+1. landmarks are checked and the target's skin component is picked (the piece holding the landmarks;
+   other parts such as eyes or teeth keep their neutral);
+2. the source fine mesh is aligned to the target landmarks by a similarity, then fitted by
+   landmark-guided non-rigid ICP (:mod:`.fit`): per-vertex affine maps, a decreasing stiffness, one
+   sparse factorisation per stiffness step, libigl AABB closest points with normal compatibility (so
+   lips and lids do not land on an inward-folding mouth bag or eye pocket) and rim rejection (so
+   source parts beyond the target's rim, such as ICT's ears and neck on a face mask, are carried by
+   their neighbours instead of being crushed onto the rim);
+3. each fine vertex is projected onto the target surface (``S``: barycentric in a target triangle);
+   fine vertices that find no valid target point (beyond the target's rim) keep their fitted position;
+4. each target vertex is located on the fitted fine mesh (``T``) and on the source's own surface
+   (``source_map``); both rows are scaled by the vertex's *reach* weight: 1 within ``blend_start`` of
+   the fine mesh (1% of the target diagonal), a cosine fall to 0 over ``blend_width`` (5% of the
+   diagonal) beyond it, so target parts the source does not cover keep their neutral, blended smoothly.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from .closest import SurfaceQuery, barycentric
+from .fit import FitOptions, nicp, similarity
+from .landmarks import MIN_LANDMARKS, LandmarkPairs, resolve_pairs
+from .maps import bary_rows, reach_weight
+from .project import project_fine
+from .quality import CorrespondenceQuality
+from .target import TargetMesh, check_target
+
+__all__ = ["transfer", "FitOptions", "CorrespondenceQuality", "MIN_LANDMARKS", "BLEND_START", "BLEND_WIDTH"]
+
+BLEND_START = 0.01     # fraction of the target diagonal: full reach up to this distance from the fine mesh
+BLEND_WIDTH = 0.05     # fraction of the target diagonal: reach falls from 1 to 0 over this distance
+MIN_ANGLE_DEG = 1.0    # a fine face with a smaller angle counts as degenerate
+
+
+def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, source_faces=None,
+             regions=None, exclude=(), options: FitOptions | None = None, blend_start: float = BLEND_START,
+             blend_width: float = BLEND_WIDTH, progress=None):
+    """Put ``source``'s semi-regular connectivity on the target face (vertices, faces).
+
+    Parameters
+    ----------
+    source : Remesh of the source face (its ``neutral`` is the source's original mesh).
+    vertices : (V_t, 3) real, faces : (F_t, 3) int: the target, any topology, open or closed, possibly
+        with extra parts (the piece holding the landmarks is used).
+    landmarks : (K, 2) int array of (source original vertex, target vertex) pairs, or a dict
+        name -> target vertex index or (triangle, barycentric) / {"triangle": t, "barycentric": [a, b, c]}
+        matched by name against ``source_landmarks``; at least ``MIN_LANDMARKS``.
+    source_landmarks : dict name -> source landmark (same forms). Default for the bundled ICT crop
+        (9409 vertices): :func:`warpwave.data.ict_landmarks`.
+    source_faces : (F_s, 3) the source's original faces (for triangle landmarks and ``source_map``);
+        default for the ICT crop: its faces.
+    regions : dict name -> (V_s,) bool mask of source original vertices (default for the ICT crop:
+        :func:`warpwave.data.ict_regions`); exclude : names of regions the target lacks (no data term,
+        stiffer, e.g. ``("ears", "neck")``); parts beyond the target's rim are rejected without it.
+    options : FitOptions of the non-rigid fit. blend_start, blend_width : the reach blend, fractions of
+        the target diagonal. progress : callable(step, iteration, change) or None.
+
+    Returns a Remesh with hierarchy (the source's), vertices (Vn, 3), S (Vn, V_t), T (V_t, Vn),
+    neutral (V_t, 3), face_under (Ff,) int64 (target face, -1 where the fine face is off the target),
+    quality (CorrespondenceQuality), and extra attributes source_map (V_t, V_s) CSR, source_faces,
+    reach (V_t,), covered (Vn,) bool, landmarks (LandmarkPairs). ValueError on bad input, before the fit.
+    """
+    from ..remesher import Remesh
+
+    t0 = time.perf_counter()
+    opts = options or FitOptions()
+    src_v = np.asarray(source.neutral, dtype=np.float64)
+    src_f, src_lm, src_regions = _source_defaults(src_v, source_faces, source_landmarks, regions)
+    exclude = tuple(exclude)
+    unknown = [r for r in exclude if src_regions is None or r not in src_regions]
+    if unknown:
+        raise ValueError(f"exclude names unknown source regions {unknown}; known: "
+                         f"{sorted(src_regions) if src_regions else 'none (pass regions=)'}")
+    tf = np.asarray(faces)
+    if tf.ndim != 2 or tf.shape[1] != 3 or not np.issubdtype(tf.dtype, np.integer):
+        raise ValueError(f"target faces must be an (F, 3) integer array, got shape {tf.shape} dtype {tf.dtype}")
+    nv_t = int(np.shape(vertices)[0]) if np.ndim(vertices) == 2 else -1
+    pairs = resolve_pairs(landmarks, src_lm, len(src_v), src_f, nv_t, tf.astype(np.int64))
+    target = check_target(vertices, tf, np.unique(pairs.target.indices))
+    lm_t = pairs.target @ target.vertices
+    _check_spread(lm_t, target.diagonal)
+
+    h = source.hierarchy
+    ff = np.asarray(h.faces(h.levels), dtype=np.int64)
+    edges = np.asarray(h.topology(h.levels).edges, dtype=np.int64)
+    x_src = np.asarray(source.vertices, dtype=np.float64)
+    fine_q = SurfaceQuery(x_src, ff)
+    lm_rows = _rows_on_fine(pairs.source @ src_v, fine_q, len(x_src))
+
+    # Normalised frame: target landmark centroid at 0, target diagonal 1.
+    centre, scale = lm_t.mean(axis=0), 1.0 / target.diagonal
+    tv = (target.vertices - centre) * scale
+    lt = (lm_t - centre) * scale
+    s, r, t = similarity(lm_rows @ x_src, lt)
+    x0 = s * x_src @ r.T + t
+    tq = SurfaceQuery(tv, target.skin)
+    data_mask, edge_w = _region_weights(source, src_regions, exclude, edges, opts.excluded_stiffness)
+    # The fit takes no match on the target's rim (Amberg); the projection accepts one within a median edge.
+    x_fit, info = nicp(x0, ff, edges, lm_rows, lt, tq, 0.0, data_mask, edge_w, opts, progress)
+    rim_tol = target.median_edge * scale
+
+    # Project onto the target; fine vertices without a valid target point keep the fitted position.
+    x_new, face, covered, info["untangle_rounds"] = project_fine(
+        x_fit, ff, edges, tq, opts.max_distance[1], opts.min_normal_cos, rim_tol, data_mask)
+    bary = np.zeros((len(x_new), 3))
+    on = face >= 0
+    fv = target.skin[face[on]]
+    bary[on] = barycentric(x_new[on], tv[fv[:, 0]], tv[fv[:, 1]], tv[fv[:, 2]])
+    off = np.flatnonzero(~covered | ~on)
+    if off.size:                         # S still needs a target point there: the plain closest one
+        face[off], _, bary[off], _ = tq.closest(x_new[off])
+    vertices_out = x_new / scale + centre
+    S = bary_rows(face, bary, target.skin, len(target.vertices))
+
+    # Target vertices on the fitted fine mesh (T) and on the source's own surface (source_map).
+    fq = SurfaceQuery(vertices_out, ff)
+    skin_ids = target.skin_index
+    tface, _, tbary, tdist = fq.closest(target.vertices[skin_ids])
+    d0, width = blend_start * target.diagonal, blend_width * target.diagonal
+    reach_skin = reach_weight(tdist, d0, width)
+    reach = np.zeros(len(target.vertices))
+    reach[skin_ids] = reach_skin
+    T = bary_rows(tface, tbary, ff, len(x_src), reach_skin, rows=skin_ids, nrows=len(target.vertices))
+    on_src_fine = np.einsum("nk,nkd->nd", tbary, x_src[ff[tface]])
+    source_map = _source_rows(on_src_fine, tface, tbary, ff, source, src_v, src_f, reach_skin, skin_ids,
+                              len(target.vertices))
+
+    face_under = np.where(covered[ff].all(axis=1), target.skin_faces[_face_under(vertices_out, ff, face, target)], -1)
+    quality = _measure(vertices_out, ff, covered, target, face_under, lm_rows, lm_t, reach, exclude, d0, width,
+                       info, time.perf_counter() - t0)
+    rm = Remesh(h, vertices_out, None, S.tocsr(), T.tocsr(), target.vertices, None, face_under, quality)
+    rm.source_map = source_map
+    rm.source_faces = src_f
+    rm.reach = reach
+    rm.covered = covered
+    rm.landmarks = pairs
+    return rm
+
+
+def _source_defaults(src_v, source_faces, source_landmarks, regions):
+    """Faces, landmarks and regions of the source: as given, or the bundled ICT crop's."""
+    from .. import data
+
+    ict = src_v.shape[0] == data.ICT_VERTEX_COUNT
+    f = None
+    if source_faces is not None:
+        f = np.asarray(source_faces, dtype=np.int64)
+        if f.ndim != 2 or f.shape[1] != 3 or f.min() < 0 or f.max() >= len(src_v):
+            raise ValueError(f"source_faces must be (F, 3) indices into the {len(src_v)} source vertices")
+        ict = ict and f.shape == data.ict_face()[1].shape and np.array_equal(f, data.ict_face()[1])
+    elif ict:
+        f = data.ict_face()[1].astype(np.int64)
+    lm = source_landmarks if source_landmarks is not None else (data.ict_landmarks() if ict else None)
+    reg = regions if regions is not None else (data.ict_regions() if ict else None)
+    if reg is not None:
+        reg = {k: np.asarray(m, dtype=bool) for k, m in reg.items()}
+        bad = [k for k, m in reg.items() if m.shape != (len(src_v),)]
+        if bad:
+            raise ValueError(f"regions {bad} must be ({len(src_v)},) bool masks of the source vertices")
+    return f, lm, reg
+
+
+def _check_spread(points: np.ndarray, diagonal: float) -> None:
+    """The similarity needs 3 landmarks that are not (nearly) on one line."""
+    sv = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    if sv.size < 2 or sv[1] < 1e-3 * diagonal:
+        raise ValueError("the target landmarks lie (nearly) on one line; the alignment needs 3 that do not")
+
+
+def _rows_on_fine(points: np.ndarray, fine_q: SurfaceQuery, n: int) -> sp.csr_matrix:
+    face, _, bary, _ = fine_q.closest(points)
+    return bary_rows(face, bary, fine_q.f, n)
+
+
+def _region_weights(source, regions, exclude, edges, stiff):
+    """Data mask (Vn,) and edge stiffness (E,) from the excluded source regions (mask via S > 0.5)."""
+    n = source.S.shape[0]
+    mask = np.ones(n, dtype=bool)
+    for name in exclude:
+        mask &= ~((source.S @ regions[name].astype(np.float64)) > 0.5)
+    w = np.where(~mask[edges[:, 0]] & ~mask[edges[:, 1]], stiff, 1.0)
+    return mask, w
+
+
+def _source_rows(points, tface, tbary, ff, source, src_v, src_f, reach, rows, nrows):
+    """(V_t, V_s) barycentric point on the source's original surface per target vertex, times reach."""
+    if src_f is not None:
+        face, _, bary, _ = SurfaceQuery(src_v, src_f).closest(points)
+        return bary_rows(face, bary, src_f, len(src_v), reach, rows=rows, nrows=nrows)
+    # Without the source faces: the fine point's S combination (<= 9 source vertices, rows sum to 1).
+    fine_rows = bary_rows(tface, tbary, ff, source.S.shape[0], reach, rows=rows, nrows=nrows)
+    return (fine_rows @ source.S).tocsr()
+
+
+def _face_under(x, ff, vface, target: TargetMesh) -> np.ndarray:
+    """(Ff,) skin face under each fine face's centroid, among the target faces its three vertices lie in
+    (through the map: a closest-point search would jump to the other lip where the target
+    self-intersects at the mouth corners, DESIGN.md §9)."""
+    cen = x[ff].mean(axis=1)
+    best = np.full(len(ff), np.inf)
+    out = vface[ff[:, 0]].copy()
+    tv, skin = target.vertices, target.skin
+    for k in range(3):
+        cand = vface[ff[:, k]]
+        tri = skin[cand]
+        b = barycentric(cen, tv[tri[:, 0]], tv[tri[:, 1]], tv[tri[:, 2]])
+        d = np.linalg.norm(np.einsum("nk,nkd->nd", b, tv[tri]) - cen, axis=1)
+        better = d < best
+        best[better] = d[better]
+        out[better] = cand[better]
+    return out
+
+
+def _measure(x, ff, covered, target: TargetMesh, face_under, lm_rows, lm_t, reach, exclude, d0, width, info,
+             seconds) -> CorrespondenceQuality:
+    from ..remeshing.quality import face_min_angles, surface_distances
+
+    d = surface_distances(x[covered], target.vertices, target.skin)
+    on = face_under >= 0
+    nf = np.cross(x[ff[:, 1]] - x[ff[:, 0]], x[ff[:, 2]] - x[ff[:, 0]])
+    flipped = int(np.count_nonzero(np.einsum("ij,ij->i", nf[on], target.face_normals[face_under[on]]) < 0))
+    ang = face_min_angles(x, ff)
+    area = 0.5 * np.linalg.norm(nf, axis=1)
+    degenerate = int(np.count_nonzero((ang < MIN_ANGLE_DEG) | (area <= 1e-12 * target.diagonal ** 2)))
+    res = np.linalg.norm(lm_rows @ x - lm_t, axis=1)
+    rs = reach[target.skin_index]
+    return CorrespondenceQuality(
+        fine_vertices=len(x), fine_faces=len(ff), covered=int(covered.sum()),
+        distance_mean=float(d.mean()) if d.size else 0.0, distance_p99=float(np.percentile(d, 99)) if d.size else 0.0,
+        distance_max=float(d.max()) if d.size else 0.0, median_edge=target.median_edge, diagonal=target.diagonal,
+        flipped_faces=flipped, degenerate_faces=degenerate, min_angle_deg=float(ang.min()), landmarks=len(lm_t),
+        landmark_mean=float(res.mean()), landmark_max=float(res.max()), reached=float(np.mean(rs >= 0.99)),
+        reach_mean=float(rs.mean()), components=target.components, dropped_vertices=target.dropped_vertices,
+        excluded=tuple(exclude), blend_start=d0, blend_width=width, seconds=seconds, steps=info["steps"])
