@@ -57,9 +57,12 @@ def project_fine(x_fit, ff, edges, tq: SurfaceQuery, limit, min_cos, rim_tol, da
             move |= (adj @ move.astype(np.float64)) > 0
         move &= covered
         avg = (adj @ x) / np.maximum(deg, 1)[:, None]
+        before = x[move].copy()
         x[move] = avg[move]
         f2, p2, ok2 = match(x, ff, tq, limit, min_cos, rim_tol)
         upd = move & ok2
         x[upd] = p2[upd]
         face[upd] = f2[upd]
+        keep = move & ~ok2                         # no valid target point after the move: put it back
+        x[keep] = before[~ok2[move]]
     return x, face, covered, rounds

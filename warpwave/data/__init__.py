@@ -6,7 +6,7 @@ from importlib import resources
 
 import numpy as np
 
-__all__ = ["ict_face", "ict_shape_names", "ict_landmarks", "ict_regions", "ICT_VERTEX_COUNT"]
+__all__ = ["ict_face", "ict_shape_names", "ict_landmarks", "ict_regions", "ICT_VERTEX_COUNT", "lee_perry_smith"]
 
 
 @lru_cache(maxsize=1)
@@ -70,3 +70,20 @@ def ict_regions() -> dict[str, np.ndarray]:
     for a target that lacks them. Built by tools/ict_landmarks.py (the rules are in its docstring).
     """
     return {k: m.copy() for k, m in _regions().items()}
+
+
+def lee_perry_smith() -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
+    """The Lee Perry-Smith head scan, a face of another topology than ICT's (CC BY 3.0, Infinite Realities;
+    see README.md): ``(vertices (8838, 3) float64, faces (17672, 3) int32, landmarks name -> vertex)``.
+
+    A closed bust (head and shoulders, mouth and eyes closed), +y up, facing +z, in the model's own
+    units (about 8.6 wide). The landmarks carry the names of :func:`ict_landmarks` (derived by
+    tools/lee_perry_smith_landmarks.py; picture docs/landmarks_lee_perry_smith.png).
+    """
+    import json
+
+    with resources.files(__name__).joinpath("lee_perry_smith.npz").open("rb") as fh:
+        with np.load(fh) as npz:
+            v, f = npz["vertices"].astype(np.float64), npz["faces"].copy()
+    lm = json.loads(resources.files(__name__).joinpath("lee_perry_smith_landmarks.json").read_text())
+    return v, f, lm
