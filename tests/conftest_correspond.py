@@ -2,7 +2,8 @@
 
 ``retriangulated_identity(ict, closed=False)`` builds an ICT identity (``neutral + 2 (identity000 -
 neutral)``) re-triangulated by gpytoolbox's isotropic remesher (Botsch & Kobbelt; MIT) to about 3,400
-vertices (``closed=True``: the mouth and eye holes filled first, about 3,700), and returns a dict:
+vertices (``closed=True``: the mouth and eye holes filled first by fans; ``closed="bag"``: by bags folding
+inwards, as a whole head's mouth bag and eye pockets do), and returns a dict:
 
 - ``vertices`` (V_t, 3), ``faces`` (F_t, 3) int64: the target;
 - ``gt_face`` (V_t,) int64, ``gt_bary`` (V_t, 3): each target vertex's point on the identity, in ICT
@@ -35,7 +36,28 @@ def _fill_holes(v: np.ndarray, f: np.ndarray, loops: list[np.ndarray]) -> tuple[
     return np.vstack(vs), np.vstack(fs)
 
 
-def retriangulated_identity(ict: dict, closed: bool = False) -> dict:
+def _bag_holes(v: np.ndarray, f: np.ndarray, loops: list[np.ndarray], depth: float = 0.35, rings: int = 4):
+    """Close each loop by a bag folding inwards (-z, into the head), widening behind the rim, capped by a fan: a whole
+    head's mouth bag and eye pockets."""
+    vs, fs = [v], [f]
+    n = len(v)
+    for lp in loops:
+        c = v[lp].mean(axis=0)
+        prev = lp
+        for k in range(1, rings + 1):
+            ring = np.arange(n, n + len(lp))
+            vs.append(c + (v[lp] - c) * (1 + 0.25 * k) - [0, 0, depth * k])      # widening: a cavity behind the lips
+            n += len(lp)
+            a, b, a2, b2 = prev, np.roll(prev, -1), ring, np.roll(ring, -1)
+            fs += [np.column_stack([b, a, a2]), np.column_stack([b, a2, b2])]
+            prev = ring
+        vs.append((c - [0, 0, depth * (rings + 0.5)])[None])
+        fs.append(np.column_stack([np.roll(prev, -1), prev, np.full(len(prev), n)]))
+        n += 1
+    return np.vstack(vs), np.vstack(fs)
+
+
+def retriangulated_identity(ict: dict, closed: bool | str = False) -> dict:
     import gpytoolbox as gp
 
     from warpwave.correspondence.closest import SurfaceQuery
@@ -47,7 +69,7 @@ def retriangulated_identity(ict: dict, closed: bool = False) -> dict:
     src_v, src_f = x, f
     if closed:
         loops = sorted(MeshTopology.from_faces(f).boundary_loops, key=len)[:-1]     # not the outer rim
-        src_v, src_f = _fill_holes(x, f, loops)
+        src_v, src_f = (_bag_holes if closed == "bag" else _fill_holes)(x, f, loops)
     tv, tf = gp.remesh_botsch(src_v, src_f.astype(np.int32), i=10, h=EDGE, project=True)
     tf = tf.astype(np.int64)
     face, _, bary, _ = SurfaceQuery(src_v, src_f).closest(tv)

@@ -39,7 +39,7 @@ def _maps_contract(rm, source, nt):
     cov = rm.covered
     np.testing.assert_allclose((rm.S @ rm.neutral)[cov], rm.vertices[cov], atol=1e-9 * rm.quality.diagonal)
     # Displacement form: zero motion gives the target neutral back exactly.
-    back = rm.to_original(rm.sample(rm.neutral))[0]
+    back = rm.to_original(rm.sample(rm.neutral))
     np.testing.assert_allclose(back, rm.neutral, rtol=0, atol=1e-12 * rm.quality.diagonal)
     q = rm.quality
     assert isinstance(q.summary(), str) and isinstance(q.ok, bool) and isinstance(q.reasons, list)
@@ -88,6 +88,48 @@ def test_ground_truth_closed_mouth_and_eyes(retri_transfer_closed, retri_identit
     src_open = d_src[lm["mp68_62"], 1] - d_src[lm["mp68_66"], 1]
     assert src_open > 0.5 and d_t[up, 1] - d_t[lo, 1] > 0.7 * src_open
     assert tq is not None
+
+
+def test_whole_head_mouth_bag_and_eye_pockets(ict_remesh3, ict):
+    """Mouth and eyes closed by bags folding inwards and widening behind the lips and lids (a whole
+    head's mouth bag and eye pockets): the fit is as good as on the open face, and the source's lips
+    and lids stay on the outer surface (only the rim rows of fine vertices sit on the bags)."""
+    from conftest_correspond import retriangulated_identity
+    t = retriangulated_identity(ict, closed="bag")
+    rm = ict_remesh3.transfer(t["vertices"], t["faces"], t["landmarks"])
+    _maps_contract(rm, ict_remesh3, len(t["vertices"]))
+    q = rm.quality
+    assert q.covered_fraction > 0.98 and q.flipped_faces <= 30 and q.landmark_max_rel < 0.01   # measured 11
+    err = _source_map_errors(rm, t, ict)
+    assert err.mean() < 0.5 and np.percentile(err, 99) < 2.5                  # measured 0.38, 1.71
+    h = ict_remesh3.hierarchy
+    rim = h.topology(h.levels).vertex_boundary
+    on_bag = (rm.S @ (~t["gt_valid"]).astype(float)) > 0.5
+    assert on_bag.sum() < 2 * rim.sum()                                       # measured 138 (rim: 362)
+
+
+def test_normal_compatible_closest_points():
+    """Two sheets 0.1 apart facing opposite ways (a lip and the mouth bag behind it): a point nearer the
+    back sheet but facing front lands on the front sheet; with no compatible sheet it gets face -1."""
+    g = np.linspace(0, 1, 6)
+    xx, yy = np.meshgrid(g, g)
+    grid = np.column_stack([xx.ravel(), yy.ravel()])
+    quads = [(i * 6 + j, i * 6 + j + 1, (i + 1) * 6 + j + 1, (i + 1) * 6 + j) for i in range(5) for j in range(5)]
+    tri = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))])
+    front = np.column_stack([grid, np.zeros(36)])                 # faces +z
+    back = np.column_stack([grid, np.full(36, -0.1)])             # faces -z
+    v = np.vstack([front, back])
+    f = np.vstack([tri, tri[:, ::-1] + 36])
+    q = SurfaceQuery(v, f)
+    p = np.array([[0.5, 0.5, -0.07], [0.3, 0.6, -0.09]])
+    up = np.tile([0.0, 0.0, 1.0], (2, 1))
+    face, pt, bary, dist = q.closest(p)
+    assert (face >= len(tri)).all()                                # plain: the nearer, back sheet
+    face, pt, bary, dist = q.closest(p, up, 0.5)
+    assert (face < len(tri)).all() and np.allclose(pt[:, 2], 0) and np.allclose(dist, -p[:, 2])
+    np.testing.assert_allclose(np.einsum("nk,nkd->nd", bary, v[f[face]]), pt, atol=1e-12)
+    side = np.tile([1.0, 0.0, 0.0], (2, 1))                        # nothing faces +x
+    assert (q.closest(p, side, 0.5)[0] == -1).all()
 
 
 def test_real_scan_other_topology(ict_remesh3, ict):
