@@ -58,8 +58,9 @@ def test_ground_truth_open(retri_transfer, retri_identity, ict_remesh3, ict):
     # Measured: 99.8% covered, the rest (rim) within 0.3 target median edges.
     assert q.covered_fraction > 0.99
     assert np.percentile(d, 99) < 1e-6 and d.max() < 0.5
-    assert q.flipped_faces <= 30                    # measured 13 of 17,536 (mouth corners, ear rims)
-    assert q.landmark_max_rel < 0.01                # measured 0.66% of the diagonal
+    assert q.flipped_faces <= 30                    # measured 10 of 17,536 (mouth corners, ear rims)
+    assert q.landmark_max_rel < 0.015               # measured 0.94% of the diagonal (inner lip corner 64)
+    assert q.landmark_mean < 0.001 * q.diagonal     # measured 0.04%
     assert q.reached > 0.99 and rm.reach.min() > 0.99     # the source covers the whole target
     err = _source_map_errors(rm, t, ict)
     face = ict_regions()["face"][ict["faces"][t["gt_face"], 0]][t["gt_valid"]]
@@ -72,7 +73,7 @@ def test_ground_truth_closed_mouth_and_eyes(retri_transfer_closed, retri_identit
     rm, t = retri_transfer_closed, retri_identity_closed
     _maps_contract(rm, ict_remesh3, len(t["vertices"]))
     q = rm.quality
-    assert q.covered_fraction > 0.98 and q.flipped_faces <= 30 and q.landmark_max_rel < 0.01
+    assert q.covered_fraction > 0.98 and q.flipped_faces <= 30 and q.landmark_max_rel < 0.015
     err = _source_map_errors(rm, t, ict)
     assert err.mean() < 0.5 and np.percentile(err, 99) < 2.5
     # The vertices on the closed mouth and eyes are reached (they move with the nearest lip or lid) ...
@@ -83,11 +84,9 @@ def test_ground_truth_closed_mouth_and_eyes(retri_transfer_closed, retri_identit
     lm = ict_landmarks()
     d_src = ict["jawOpen"] - ict["neutral"]
     d_t = rm.T @ (ict_remesh3.S @ d_src)
-    tq = SurfaceQuery(t["vertices"], t["faces"])
     up, lo = (int(np.argmin(np.linalg.norm(t["vertices"] - t["identity"][lm[n]], axis=1))) for n in ("mp68_62", "mp68_66"))
     src_open = d_src[lm["mp68_62"], 1] - d_src[lm["mp68_66"], 1]
     assert src_open > 0.5 and d_t[up, 1] - d_t[lo, 1] > 0.7 * src_open
-    assert tq is not None
 
 
 def test_whole_head_mouth_bag_and_eye_pockets(ict_remesh3, ict):
@@ -99,13 +98,13 @@ def test_whole_head_mouth_bag_and_eye_pockets(ict_remesh3, ict):
     rm = ict_remesh3.transfer(t["vertices"], t["faces"], t["landmarks"])
     _maps_contract(rm, ict_remesh3, len(t["vertices"]))
     q = rm.quality
-    assert q.covered_fraction > 0.98 and q.flipped_faces <= 30 and q.landmark_max_rel < 0.01   # measured 11
+    assert q.covered_fraction > 0.98 and q.flipped_faces <= 30 and q.landmark_max_rel < 0.015   # measured 11
     err = _source_map_errors(rm, t, ict)
     assert err.mean() < 0.5 and np.percentile(err, 99) < 2.5                  # measured 0.38, 1.71
     h = ict_remesh3.hierarchy
     rim = h.topology(h.levels).vertex_boundary
     on_bag = (rm.S @ (~t["gt_valid"]).astype(float)) > 0.5
-    assert on_bag.sum() < 2 * rim.sum()                                       # measured 138 (rim: 362)
+    assert on_bag.sum() < rim.sum()                                           # measured 139 (rim: 400)
 
 
 def test_normal_compatible_closest_points():
@@ -139,7 +138,7 @@ def test_real_scan_other_topology(ict_remesh3, ict):
     _maps_contract(rm, ict_remesh3, len(v))
     q = rm.quality
     assert q.ok, q.reasons
-    assert q.flipped_faces < 0.01 * q.fine_faces    # issue 13: under 1% (measured 16)
+    assert q.flipped_faces < 0.01 * q.fine_faces    # issue 13: under 1% (measured 28 of 17,536)
     # The face is reached, the back of the head and the shoulders are not (they keep the neutral).
     nose = lm["mp68_30"]
     assert rm.reach[nose] == 1.0 and rm.reach[[lm[k] for k in lm]].min() > 0.99

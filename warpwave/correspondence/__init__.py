@@ -7,13 +7,14 @@ source's ``hierarchy``:
 1. landmarks are checked and the target's skin component is picked (the piece holding the landmarks;
    other parts such as eyes or teeth keep their neutral);
 2. the source fine mesh is aligned to the target landmarks by a similarity, then fitted by
-   landmark-guided non-rigid ICP (:mod:`.fit`): per-vertex affine maps, a decreasing stiffness, one
+   landmark-guided non-rigid ICP (:mod:`.fit`): a decreasing stiffness, one
    sparse factorisation per stiffness step, libigl AABB closest points with normal compatibility (so
    lips and lids do not land on an inward-folding mouth bag or eye pocket) and rim rejection (so
    source parts beyond the target's rim, such as ICT's ears and neck on a face mask, are carried by
    their neighbours instead of being crushed onto the rim);
-3. each fine vertex is projected onto the target surface (``S``: barycentric in a target triangle);
-   fine vertices that find no valid target point (beyond the target's rim) keep their fitted position;
+3. each fine vertex is projected onto the target surface (``S``: barycentric in a target triangle) and
+   the few faces projection folds are mended (:mod:`.project`); fine vertices that find no valid target
+   point (beyond the target's rim, or in an excluded region) keep their fitted position;
 4. each target vertex is located on the fitted fine mesh (``T``) and on the source's own surface
    (``source_map``); both rows are scaled by the vertex's *reach* weight: 1 within ``blend_start`` of
    the fine mesh (1% of the target diagonal), a cosine fall to 0 over ``blend_width`` (5% of the
@@ -34,7 +35,8 @@ from .project import project_fine
 from .quality import CorrespondenceQuality
 from .target import TargetMesh, check_target
 
-__all__ = ["transfer", "FitOptions", "CorrespondenceQuality", "MIN_LANDMARKS", "BLEND_START", "BLEND_WIDTH"]
+__all__ = ["transfer", "FitOptions", "CorrespondenceQuality", "LandmarkPairs", "MIN_LANDMARKS", "BLEND_START",
+           "BLEND_WIDTH"]
 
 BLEND_START = 0.01     # fraction of the target diagonal: full reach up to this distance from the fine mesh
 BLEND_WIDTH = 0.05     # fraction of the target diagonal: reach falls from 1 to 0 over this distance
@@ -57,15 +59,18 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     source_landmarks : dict name -> source landmark (same forms). Default for the bundled ICT crop
         (9409 vertices): :func:`warpwave.data.ict_landmarks`.
     source_faces : (F_s, 3) the source's original faces (for triangle landmarks and ``source_map``);
-        default for the ICT crop: its faces.
+        default ``source.faces``, else for the ICT crop its faces; without them ``source_map`` rows are
+        the fine point's ``S`` combination (up to 9 source vertices).
     regions : dict name -> (V_s,) bool mask of source original vertices (default for the ICT crop:
         :func:`warpwave.data.ict_regions`); exclude : names of regions the target lacks (no data term,
         stiffer, e.g. ``("ears", "neck")``); parts beyond the target's rim are rejected without it.
     options : FitOptions of the non-rigid fit. blend_start, blend_width : the reach blend, fractions of
         the target diagonal. progress : callable(step, iteration, change) or None.
 
-    Returns a Remesh with hierarchy (the source's), vertices (Vn, 3), S (Vn, V_t), T (V_t, Vn),
-    neutral (V_t, 3), face_under (Ff,) int64 (target face, -1 where the fine face is off the target),
+    Returns a Remesh with hierarchy (the source's), vertices (Vn, 3) (covered ones on the target surface,
+    ``S @ neutral`` there; the rest keep their fitted position: use ``vertices``, not ``S @ neutral``, as
+    the target's fine neutral), S (Vn, V_t), T (V_t, Vn), neutral (V_t, 3), faces (F_t, 3) int32,
+    face_under (Ff,) int64 (target face, -1 where the fine face is off the target),
     quality (CorrespondenceQuality), and extra attributes source_map (V_t, V_s) CSR, source_faces,
     reach (V_t,), covered (Vn,) bool, landmarks (LandmarkPairs). ValueError on bad input, before the fit.
     """
@@ -74,6 +79,8 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     t0 = time.perf_counter()
     opts = options or FitOptions()
     src_v = np.asarray(source.neutral, dtype=np.float64)
+    if source_faces is None:
+        source_faces = getattr(source, "faces", None)
     src_f, src_lm, src_regions = _source_defaults(src_v, source_faces, source_landmarks, regions)
     exclude = tuple(exclude)
     unknown = [r for r in exclude if src_regions is None or r not in src_regions]
@@ -93,8 +100,10 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     ff = np.asarray(h.faces(h.levels), dtype=np.int64)
     edges = np.asarray(h.topology(h.levels).edges, dtype=np.int64)
     x_src = np.asarray(source.vertices, dtype=np.float64)
-    fine_q = SurfaceQuery(x_src, ff)
-    lm_rows = _rows_on_fine(pairs.source @ src_v, fine_q, len(x_src))
+    # Each source landmark at its closest fine-mesh point. (Through the source's own map, pairs.source
+    # @ source.T, measured worse on the re-triangulated identity: largest landmark residual 0.34 cm
+    # against 0.23 cm, at the inner lip corners, and 17 flipped fine faces against 10.)
+    lm_rows = _rows_on_fine(pairs.source @ src_v, SurfaceQuery(x_src, ff), len(x_src))
 
     # Normalised frame: target landmark centroid at 0, target diagonal 1.
     centre, scale = lm_t.mean(axis=0), 1.0 / target.diagonal
@@ -137,7 +146,8 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     face_under = np.where(covered[ff].all(axis=1), target.skin_faces[_face_under(vertices_out, ff, face, target)], -1)
     quality = _measure(vertices_out, ff, covered, target, face_under, lm_rows, lm_t, reach, exclude, d0, width,
                        info, time.perf_counter() - t0)
-    rm = Remesh(h, vertices_out, None, S.tocsr(), T.tocsr(), target.vertices, None, face_under, quality)
+    rm = Remesh(h, vertices_out, None, S.tocsr(), T.tocsr(), target.vertices, None, face_under, quality,
+                faces=target.faces)
     rm.source_map = source_map
     rm.source_faces = src_f
     rm.reach = reach
@@ -177,6 +187,7 @@ def _check_spread(points: np.ndarray, diagonal: float) -> None:
 
 
 def _rows_on_fine(points: np.ndarray, fine_q: SurfaceQuery, n: int) -> sp.csr_matrix:
+    """(K, n) barycentric rows of the closest fine-mesh point of each point (K, 3)."""
     face, _, bary, _ = fine_q.closest(points)
     return bary_rows(face, bary, fine_q.f, n)
 

@@ -1,12 +1,15 @@
-"""Landmark-guided non-rigid ICP of the source's fine mesh onto the target (Amberg et al. 2007,
-"Optimal Step Nonrigid ICP Algorithms for Surface Registration").
+"""Landmark-guided non-rigid ICP of the source's fine mesh onto the target, after Amberg et al. 2007
+("Optimal Step Nonrigid ICP Algorithms for Surface Registration").
 
-Each fine vertex i carries an affine map X_i (4 x 3); the deformed vertex is [v_i, 1] X_i. The energy
+Model "affine" (Amberg's): each fine vertex i carries an affine map X_i (4 x 3), the deformed vertex is
+[v_i, 1] X_i and the energy is
 
     alpha^2 sum_edges w_e |(X_i - X_j) G|^2 + sum_i w_i |[v_i, 1] X_i - c_i|^2 + beta^2 sum_k |B_k D X - l_k|^2
 
 (G = diag(1, 1, 1, gamma); c_i the closest target point; B_k the barycentric row of landmark k on the
-fine mesh, l_k its target point) is minimised for a decreasing stiffness alpha. The data weights w_i
+fine mesh, l_k its target point). Model "displacement" (the default, measured faster and closer to the
+ground truth, see FitOptions): the unknowns are the positions x, the stiffness term is
+alpha^2 sum_edges w_e |(x_i - x_i0) - (x_j - x_j0)|^2. Either is minimised for a decreasing stiffness alpha. The data weights w_i
 are fixed at the start of each stiffness step, so the normal matrix is factorised once per step and the
 inner iterations (new closest points) are back-substitutions; a vertex whose new closest point is
 rejected keeps its current position as its target (it does not pull) until the next step re-weights it.
@@ -95,6 +98,8 @@ def nicp(x0: np.ndarray, faces: np.ndarray, edges: np.ndarray, lm_rows: sp.csr_m
     edge_weight (E,) stiffness multipliers. Returns (x (n, 3), info dict with per-step counts).
     """
     n = len(x0)
+    if opts.model not in ("displacement", "affine"):
+        raise ValueError(f"FitOptions.model must be 'displacement' or 'affine', got {opts.model!r}")
     if opts.model == "displacement":
         D = sp.identity(n, format="csr")
         K = _graph_laplacian(n, edges, edge_weight)
@@ -105,13 +110,13 @@ def nicp(x0: np.ndarray, faces: np.ndarray, edges: np.ndarray, lm_rows: sp.csr_m
     beta2 = opts.landmark_weight ** 2
     LtL = beta2 * (DL.T @ DL)
     Lrhs = beta2 * (DL.T @ lm_points)
-    # The unknowns at rest: the identity affine map per vertex, or the positions themselves.
-    eye4 = x0.copy() if opts.model == "displacement" else np.tile(np.vstack([np.eye(3), np.zeros((1, 3))]), (n, 1))
+    # The unknowns at rest (the identity affine map per vertex, or the positions themselves): the
+    # stiffness acts on the change from rest, K (X - rest), so K rest moves to the right-hand side (it
+    # is zero for the affine model, whose rest is the same at every vertex). reg keeps A definite
+    # where a piece has no data term.
+    rest = x0.copy() if opts.model == "displacement" else np.tile(np.vstack([np.eye(3), np.zeros((1, 3))]), (n, 1))
+    K_rest = K @ rest
     reg = 1e-6
-    X = eye4.copy()
-    if opts.model == "displacement":
-        # Penalise the Laplacian of the displacement: K (x - x0) -> K x - K x0 on the right-hand side.
-        Lrhs = Lrhs + 0.0
     x = x0.copy()
     steps = []
     na = len(opts.stiffness)
@@ -126,13 +131,10 @@ def nicp(x0: np.ndarray, faces: np.ndarray, edges: np.ndarray, lm_rows: sp.csr_m
             if it:
                 c_new, ok_new = _matches(x, faces, query, limit, opts.min_normal_cos, rim_tolerance)
                 c = np.where(ok_new[:, None], c_new, x)
-            rhs = D.T @ (w[:, None] * c) + Lrhs + reg * eye4
-            if opts.model == "displacement":
-                rhs = rhs + alpha * alpha * (K @ x0)
-            X_new = np.column_stack([solve(rhs[:, k]) for k in range(3)])
-            x_new = D @ X_new
+            rhs = D.T @ (w[:, None] * c) + Lrhs + alpha * alpha * K_rest + reg * rest
+            x_new = D @ np.column_stack([solve(rhs[:, k]) for k in range(3)])
             change = float(np.abs(x_new - x).max())
-            X, x = X_new, x_new
+            x = x_new
             if progress is not None:
                 progress(s, it, change)
             if change < 1e-4:

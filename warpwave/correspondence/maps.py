@@ -4,9 +4,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .closest import SurfaceQuery
-
-__all__ = ["bary_rows", "reach_weight", "target_to_fine", "to_source_surface"]
+__all__ = ["bary_rows", "reach_weight"]
 
 
 def bary_rows(face: np.ndarray, bary: np.ndarray, faces: np.ndarray, ncols: int,
@@ -26,16 +24,3 @@ def reach_weight(dist: np.ndarray, start: float, width: float) -> np.ndarray:
     """1 up to ``start``, a cosine fall to 0 over ``width`` beyond it (C1 in the distance)."""
     t = np.clip((dist - start) / max(width, 1e-300), 0.0, 1.0)
     return 0.5 * (1.0 + np.cos(np.pi * t))
-
-
-def target_to_fine(points: np.ndarray, fine_query: SurfaceQuery):
-    """Closest fine-mesh point of each target vertex: (face, bary, dist)."""
-    face, _, bary, dist = fine_query.closest(points)
-    return face, bary, dist
-
-
-def to_source_surface(points: np.ndarray, source_v: np.ndarray, source_f: np.ndarray):
-    """Closest point on the source's original surface: (face, bary, dist)."""
-    q = SurfaceQuery(source_v, source_f)
-    face, _, bary, dist = q.closest(points)
-    return face, bary, dist

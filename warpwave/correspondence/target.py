@@ -81,8 +81,9 @@ def check_target(vertices, faces, landmark_vertices: np.ndarray) -> TargetMesh:
     e = topo.edges
     sv = v[skin_index]
     edge_len = np.linalg.norm(sv[e[:, 0]] - sv[e[:, 1]], axis=1)
-    if (face_areas(v, f[skin_faces]) <= 0).any():
-        bad = int(skin_faces[np.flatnonzero(face_areas(v, f[skin_faces]) <= 0)[0]])
+    zero = face_areas(v, f[skin_faces]) <= 0
+    if zero.any():
+        bad = int(skin_faces[np.flatnonzero(zero)[0]])
         raise ValueError(f"target face {bad} = {f[bad].tolist()} has zero area")
     nrm = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
