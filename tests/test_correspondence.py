@@ -259,6 +259,8 @@ def test_bad_target_mesh(ict_remesh3, retri_identity, no_fit):
         ict_remesh3.transfer(v, flipped, lm)
     with pytest.raises(ValueError, match=r"target faces\[0\] .* outside"):
         ict_remesh3.transfer(v, np.vstack([[0, 1, len(v)], f]), lm)
+    with pytest.raises(ValueError, match=r"target vertices must have shape \(V, 3\)"):
+        ict_remesh3.transfer(v[:, :2], f, lm)
     with pytest.raises(ValueError, match="finite|NaN|nan"):
         bad = v.copy()
         bad[3] = np.nan

@@ -27,6 +27,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
+from ..mesh import validate_vertices
 from .closest import SurfaceQuery, barycentric
 from .fit import FitOptions, nicp, similarity
 from .landmarks import MIN_LANDMARKS, LandmarkPairs, resolve_pairs
@@ -90,8 +91,10 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     tf = np.asarray(faces)
     if tf.ndim != 2 or tf.shape[1] != 3 or not np.issubdtype(tf.dtype, np.integer):
         raise ValueError(f"target faces must be an (F, 3) integer array, got shape {tf.shape} dtype {tf.dtype}")
-    nv_t = int(np.shape(vertices)[0]) if np.ndim(vertices) == 2 else -1
-    pairs = resolve_pairs(landmarks, src_lm, len(src_v), src_f, nv_t, tf.astype(np.int64))
+    if np.ndim(vertices) != 2 or np.shape(vertices)[1] != 3:
+        raise ValueError(f"target vertices must have shape (V, 3), got {np.shape(vertices)}")
+    vertices = validate_vertices(vertices, np.shape(vertices)[0], name="target vertices", batch=False)
+    pairs = resolve_pairs(landmarks, src_lm, len(src_v), src_f, len(vertices), tf.astype(np.int64))
     target = check_target(vertices, tf, np.unique(pairs.target.indices))
     lm_t = pairs.target @ target.vertices
     _check_spread(lm_t, target.diagonal)
