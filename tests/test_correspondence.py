@@ -64,7 +64,7 @@ def test_ground_truth_open(retri_transfer, retri_identity, ict_remesh3, ict):
     assert q.reached > 0.99 and rm.reach.min() > 0.99     # the source covers the whole target
     err = _source_map_errors(rm, t, ict)
     face = ict_regions()["face"][ict["faces"][t["gt_face"], 0]][t["gt_valid"]]
-    # Measured: mean 0.37, p99 1.73, face region mean 0.21 ICT median edges.
+    # Measured: mean 0.36, p99 1.65, face region mean 0.21 ICT median edges.
     assert err.mean() < 0.5 and np.percentile(err, 99) < 2.5 and err[face].mean() < 0.3
     assert q.ok, q.reasons
 
@@ -98,9 +98,9 @@ def test_whole_head_mouth_bag_and_eye_pockets(ict_remesh3, ict):
     rm = ict_remesh3.transfer(t["vertices"], t["faces"], t["landmarks"])
     _maps_contract(rm, ict_remesh3, len(t["vertices"]))
     q = rm.quality
-    assert q.covered_fraction > 0.98 and q.flipped_faces <= 30 and q.landmark_max_rel < 0.015   # measured 11
+    assert q.covered_fraction > 0.98 and q.flipped_faces <= 30 and q.landmark_max_rel < 0.015   # measured 9
     err = _source_map_errors(rm, t, ict)
-    assert err.mean() < 0.5 and np.percentile(err, 99) < 2.5                  # measured 0.38, 1.71
+    assert err.mean() < 0.5 and np.percentile(err, 99) < 2.5                  # measured 0.36, 1.62
     h = ict_remesh3.hierarchy
     rim = h.topology(h.levels).vertex_boundary
     on_bag = (rm.S @ (~t["gt_valid"]).astype(float)) > 0.5

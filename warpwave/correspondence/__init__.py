@@ -116,9 +116,12 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     x0 = s * x_src @ r.T + t
     tq = SurfaceQuery(tv, target.skin)
     data_mask, edge_w = _region_weights(source, src_regions, exclude, edges, opts.excluded_stiffness)
-    # The fit takes no match on the target's rim (Amberg); the projection accepts one within a median edge.
-    x_fit, info = nicp(x0, ff, edges, lm_rows, lt, tq, 0.0, data_mask, edge_w, opts, progress)
+    # The fit takes no match on the target's rim (Amberg) except for the source's own rim vertices within
+    # a median edge (a hole both faces have; measured on the re-triangulated identity: fine-vertex error
+    # mean 0.313 -> 0.297 ICT median edges); the projection accepts such a match for every vertex.
     rim_tol = target.median_edge * scale
+    fit_rim_tol = np.where(h.topology(h.levels).vertex_boundary, rim_tol, 0.0)
+    x_fit, info = nicp(x0, ff, edges, lm_rows, lt, tq, fit_rim_tol, data_mask, edge_w, opts, progress)
 
     # Project onto the target; fine vertices without a valid target point keep the fitted position.
     x_new, face, covered, info["untangle_rounds"] = project_fine(

@@ -89,12 +89,13 @@ def _affine_rows(x: np.ndarray) -> sp.csr_matrix:
 
 
 def nicp(x0: np.ndarray, faces: np.ndarray, edges: np.ndarray, lm_rows: sp.csr_matrix, lm_points: np.ndarray,
-         query: SurfaceQuery, rim_tolerance: float, data_mask: np.ndarray, edge_weight: np.ndarray,
+         query: SurfaceQuery, rim_tolerance, data_mask: np.ndarray, edge_weight: np.ndarray,
          opts: FitOptions, progress=None) -> tuple[np.ndarray, dict]:
     """Deform x0 (n, 3) (already aligned, normalised coordinates) onto the target of ``query``.
 
     faces (Ff, 3) / edges (E, 2): the fine mesh; lm_rows (K, n) barycentric landmark rows on it,
-    lm_points (K, 3) their target points; data_mask (n,) bool, False = no data term (excluded region);
+    lm_points (K, 3) their target points; rim_tolerance: float or (n,) (see :func:`match`); data_mask (n,)
+    bool, False = no data term (excluded region);
     edge_weight (E,) stiffness multipliers. Returns (x (n, 3), info dict with per-step counts).
     """
     n = len(x0)
@@ -143,16 +144,17 @@ def nicp(x0: np.ndarray, faces: np.ndarray, edges: np.ndarray, lm_rows: sp.csr_m
     return x, dict(steps=steps)
 
 
-def _matches(x, faces, query: SurfaceQuery, limit: float, min_cos: float, rim_tolerance: float):
+def _matches(x, faces, query: SurfaceQuery, limit: float, min_cos: float, rim_tolerance):
     """Closest target points of the deformed vertices and whether each is a valid match."""
     face, pt, ok = match(x, faces, query, limit, min_cos, rim_tolerance)
     return pt, ok
 
 
-def match(x, faces, query: SurfaceQuery, limit: float, min_cos: float, rim_tolerance: float):
+def match(x, faces, query: SurfaceQuery, limit: float, min_cos: float, rim_tolerance):
     """Closest target point of each vertex of the mesh (x, faces) with a compatible normal:
     (face (n,) int64, point (n, 3), ok (n,) bool). Not ok: no compatible face, farther than ``limit``,
-    or on the target's rim and farther than ``rim_tolerance`` (the vertex lies beyond the target)."""
+    or on the target's rim and farther than ``rim_tolerance`` (a float or one per vertex: the vertex lies
+    beyond the target)."""
     nrm = vertex_normals(x, faces)
     face, pt, bary, dist = query.closest(x, nrm, min_cos)
     ok = (face >= 0) & (dist <= limit) & ~(query.on_rim(face, bary) & (dist > rim_tolerance))
