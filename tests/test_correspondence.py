@@ -307,6 +307,7 @@ def test_bundled_landmarks_and_regions(ict):
     reg = ict_regions()
     assert set(reg) == {"face", "ears", "neck", "eye_rims", "mouth_rim"}
     assert not (reg["face"] & (reg["ears"] | reg["neck"])).any() and (reg["face"] | reg["ears"] | reg["neck"]).all()
-    assert all(reg["face"][i] for n, i in lm.items() if not n.startswith("mp68_0") and n[5:7] not in ("10", "11", "12", "13", "14", "15", "16"))
+    jaw_outline = {f"mp68_{i:02d}" for i in range(17)}           # on the face outline, partly over ears and neck
+    assert all(reg["face"][i] for n, i in lm.items() if n not in jaw_outline)
     v, f, lps = lee_perry_smith()
     assert v.shape == (8838, 3) and f.shape == (17672, 3) and set(lps) == set(lm)
