@@ -194,7 +194,8 @@ def test_face_mask_excludes_ears_and_neck(ict_remesh3, face_mask):
         return 0.5 * np.linalg.norm(np.cross(x[ff[:, 1]] - x[ff[:, 0]], x[ff[:, 2]] - x[ff[:, 0]]), axis=1)
     ratio = area(rm.vertices)[out] / area(ict_remesh3.vertices)[out]
     ratio /= np.median(area(rm.vertices) / area(ict_remesh3.vertices))
-    assert out.sum() > 1000 and np.percentile(ratio, 1) > 0.3       # measured: see the report
+    # Measured: 1st percentile 0.987 (0.969 without exclude: the rim rejection alone keeps them), min 0.976.
+    assert out.sum() > 1000 and np.percentile(ratio, 1) > 0.9 and ratio.min() > 0.8
     assert q.flipped_faces <= 30
     assert q.reached > 0.97
 
