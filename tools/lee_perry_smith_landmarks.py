@@ -17,7 +17,8 @@ Landmarks (the names of warpwave.data.ict_landmarks), derived reproducibly, no h
 2. twice: the ICT remesh fitted onto the scan by warpwave.correspondence.transfer with weak landmarks
    (landmark_weight 0.3: the geometry leads), each landmark then moved to the scan vertex nearest
    to where the fit put the ICT landmark (a vertex already taken goes to the next nearest).
-The picture docs/landmarks_lee_perry_smith.png shows the result.
+The picture docs/landmarks_lee_perry_smith.png shows the result; docs/landmarks_lee_perry_smith_reach.png
+the correspondence made with them (reach and the base edges on the scan).
 
 Run: python tools/lee_perry_smith_landmarks.py PATH/LeePerrySmith.js
 """
@@ -143,6 +144,44 @@ def picture(v, f, lm: dict[str, int], path: Path) -> None:
     fig.savefig(path, dpi=80)
 
 
+def reach_picture(v, f, lm: dict[str, int], path: Path) -> None:
+    """The ICT remesh corresponded onto the scan: the target coloured by reach, the fine mesh's base
+    edges (level 0) drawn on it."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection, PolyCollection
+
+    from warpwave import remesh
+    from warpwave.data import ict_face
+
+    rm = remesh(*ict_face(), levels=3)
+    t = rm.transfer(v, f, lm)
+    tri = v[f]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    keep = n[:, 2] > 0
+    order = np.argsort(tri[keep][:, :, 2].mean(axis=1))
+    shade = 0.35 + 0.65 * np.clip(n[keep][order, 2], 0, 1)
+    colour = plt.cm.viridis(t.reach[f[keep][order]].mean(axis=1))
+    colour[:, :3] *= shade[:, None]
+    fig, ax = plt.subplots(figsize=(6, 6.5))
+    ax.add_collection(PolyCollection(tri[keep][order][:, :, :2], facecolors=colour, edgecolors="none"))
+    h = rm.hierarchy
+    e = h.topology(0).edges
+    x = t.vertices
+    front = (x[e[:, 0], 2] > np.median(v[:, 2])) & (x[e[:, 1], 2] > np.median(v[:, 2]))
+    ax.add_collection(LineCollection(np.stack([x[e[front, 0], :2], x[e[front, 1], :2]], axis=1), colors="w",
+                                     linewidths=0.4))
+    ax.autoscale()
+    ax.set_aspect("equal")
+    ax.axis("off")
+    ax.set_title("ICT remesh on the scan: reach (yellow 1, purple 0) and the base edges\n"
+                 + t.quality.summary().splitlines()[2].strip(), fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+
+
 def main(src: str) -> None:
     v, f = read_threejs_v2(Path(src))
     np.savez_compressed(DATA / "lee_perry_smith.npz", vertices=v.astype(np.float32), faces=f.astype(np.int32))
@@ -150,6 +189,7 @@ def main(src: str) -> None:
     lm = derive_landmarks(v, f)
     (DATA / "lee_perry_smith_landmarks.json").write_text(json.dumps(lm, indent=0) + "\n")
     picture(v, f, lm, ROOT / "docs" / "landmarks_lee_perry_smith.png")
+    reach_picture(v, f, lm, ROOT / "docs" / "landmarks_lee_perry_smith_reach.png")
     print(f"{len(v)} vertices, {len(f)} faces, {len(lm)} landmarks")
 
 
