@@ -84,5 +84,12 @@ def retriangulated_identity(ict: dict, closed: bool | str = False) -> dict:
 
 
 def gt_points(truth: dict, faces: np.ndarray, shape: np.ndarray) -> np.ndarray:
-    """(V_t, 3) each target vertex's ground-truth point on an ICT-topology shape (9409, 3)."""
+    """(V_t, 3) each target vertex's ground-truth point on an ICT-topology shape (9409, 3).
+
+    The reference of a retargeted frame is ``gt_points(truth, faces, identity + (frame - neutral))``.
+    A fair same-topology baseline for the error ratios is ``gt_points(truth, faces, same)`` with
+    ``same`` the retarget onto the identity in ICT's own topology: plain error means over the two
+    meshes' vertices are not comparable (ICT is dense at the lids, the re-triangulation is uniform;
+    measured blink: mean|e|/mean|d| 0.095 at ICT's vertices, 0.140 for the same result at the
+    target's vertices)."""
     return np.einsum("nk,nkd->nd", truth["gt_bary"], shape[faces[truth["gt_face"]]])
