@@ -6,13 +6,14 @@ The public pipeline (:class:`warpwave.pipeline.FaceRetargeter`) runs, per frame 
     d      = S_s D                        sampled onto the fine semi-regular mesh (V_n)   sample_displacement
     r      = D - T_s d                    what the fine mesh cannot represent (residual)  residual
     e      = retarget(d)                  the wavelet retarget, at displacement scale    (kernels/lifting.py)
-    Y[f]   = Y0 + (1 - w) (T_t e + M C r) + w M C D                                      compose_output
+    Y[f]   = Y0 + (1 - w) (T_t e + M C r) + w K C D                                      compose_output
 
 ``S`` and ``T`` are the remesh's sparse barycentric maps, ``C`` the correspondence from each target
 vertex to a point of the source's own surface (the identity for a target of the source's topology) and
 ``M`` a 3x3 map per target vertex (the identity for global details) and ``w`` the contact weight of
 each target vertex (1 on the lid and lip contours, falling to 0 a band away: there the source
-displacement is carried as it is, so that gaps the source closes close on the target too). Every sparse map is a CSR
+displacement is carried through ``K``, the hole's size ratio times the local frame change, so that
+gaps the source closes close on the target too). Every sparse map is a CSR
 table read as a gather (``ptr`` (rows + 1,) int32, ``idx`` int32, ``w`` float32), one thread per
 (frame, row), so nothing needs atomics and the result is deterministic. ``compose_output`` adds the
 residual where the output is written: the fine-to-original map, the residual carry, the contact blend
@@ -67,8 +68,9 @@ def compose_output(y0: wp.array(dtype=wp.vec3), t_ptr: wp.array(dtype=wp.int32),
                    c_ptr: wp.array(dtype=wp.int32), c_idx: wp.array(dtype=wp.int32),
                    c_w: wp.array(dtype=wp.float32), res: wp.array2d(dtype=wp.vec3), add_residual: int,
                    maps: wp.array(dtype=wp.mat33), x: wp.array2d(dtype=wp.vec3), x0: wp.array(dtype=wp.vec3),
-                   contact: wp.array(dtype=wp.float32), add_contact: int, out: wp.array2d(dtype=wp.vec3)):
-    """``out[f, v] = y0[v] + (1 - w_v) ((T_t fine[f])[v] + M_v (C res[f])[v]) + w_v M_v (C (x[f] - x0))[v]``
+                   contact: wp.array(dtype=wp.float32), contact_maps: wp.array(dtype=wp.mat33), add_contact: int,
+                   out: wp.array2d(dtype=wp.vec3)):
+    """``out[f, v] = y0[v] + (1 - w_v) ((T_t fine[f])[v] + M_v (C res[f])[v]) + w_v K_v (C (x[f] - x0))[v]``
     with ``w = contact`` (only if ``add_contact``; the residual term only if ``add_residual``).
     dim = (F, V_t)."""
     f, v = wp.tid()
@@ -82,5 +84,5 @@ def compose_output(y0: wp.array(dtype=wp.vec3), t_ptr: wp.array(dtype=wp.int32),
             for e in range(c_ptr[v], c_ptr[v + 1]):
                 k = c_idx[e]
                 d = d + c_w[e] * (x[f, k] - x0[k])
-            acc = (1.0 - w) * acc + w * (maps[v] * d)
+            acc = (1.0 - w) * acc + w * (contact_maps[v] * d)
     out[f, v] = y0[v] + acc

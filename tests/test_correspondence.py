@@ -33,7 +33,11 @@ def _maps_contract(rm, source, nt):
     np.testing.assert_allclose(np.asarray(rm.S.sum(axis=1)).ravel(), 1.0, atol=1e-12)
     np.testing.assert_allclose(np.asarray(rm.T.sum(axis=1)).ravel(), rm.reach, atol=1e-12)
     np.testing.assert_allclose(np.asarray(rm.source_map.sum(axis=1)).ravel(), rm.reach, atol=1e-12)
-    assert np.diff(rm.T.indptr).max() <= 3 and rm.reach.min() >= 0 and rm.reach.max() <= 1
+    # Barycentric rows (<= 3 entries), except over the source's holes on a closed target, where a row is
+    # the harmonic combination of the rows around (correspondence/holes.py).
+    plain = ~rm.hole_filled
+    assert np.diff(rm.T.indptr)[plain].max() <= 3 and rm.reach.min() >= 0 and rm.reach.max() <= 1 + 1e-12
+    assert rm.hole_filled.sum() < 0.05 * nt
     assert rm.face_under.shape == (h.faces(h.levels).shape[0],) and rm.face_under.dtype == np.int64
     # Covered fine vertices are the S points of the target neutral (rounding only).
     cov = rm.covered

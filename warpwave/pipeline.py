@@ -27,7 +27,9 @@ topology with ``s = 1`` and identical base frames) gets ``D`` back exactly: ``T_
 
 Contacts (docs/design.md §10). Near the lid and lip contours (a band along each inner hole's boundary,
 weight ``w`` 1 on the contour and 0 at :data:`CONTACT_BAND` hole widths) the source displacement itself
-is carried, like the details: ``Y = Y0 + (1 - w) (T_t e + M C r) + w M C D``. The wavelet retarget
+is carried: ``Y = Y0 + (1 - w) (T_t e + M C r) + w K C D``, with ``K`` the hole's width on the target
+over its width on the source (the lids' travel follows the eyes' size, not the face's), turned by the
+local frame change for local details. The wavelet retarget
 turns and scales base displacements by the change of frames between the faces, which is right for the
 face as a whole but leaves lids open after a blink and can push lips through each other in a press;
 in the band the two sides of a gap move as the source's do, so they meet where the source's meet.
@@ -64,6 +66,8 @@ class FaceRetargeter:
     retargeter : the fine-level :class:`~warpwave.Retargeter` (its ``plan``, ``scale``, frames).
     residual : bool, whether the residual level is carried.
     contact_weights : (V_t,) float64 contact-band weights ``w`` in [0, 1], or None (no band).
+    contact_maps : (V_t, 3, 3) float64 maps ``K`` of the band (hole size ratio times the local frame
+        change), or None.
     residual_maps : (V_t, 3, 3) float64 per-target-vertex maps of the residual (local details), or None
         (global details: the residual is copied).
     source_map : (V_t, V_s) CSR float64, ``C``.
@@ -116,10 +120,9 @@ class FaceRetargeter:
         if self.retargeter.details_mode == "local":
             self.residual_maps = _residual_maps(source.hierarchy, self._fine_x0, self._fine_y0, target.T,
                                                 self.scale)
-        self.contact_weights = None
+        self.contact_weights = self.contact_maps = None
         if contacts and self.source_faces is not None:
-            w = self.source_map @ contact_weights(self._x0, self.source_faces)
-            self.contact_weights = w if np.any(w > 0) else None
+            self._contact_band()
         vn = source.num_fine
         self.chunk_frames = int(chunk_frames) if chunk_frames is not None else \
             max(1, DEFAULT_CHUNK_BYTES // (24 * max(vn, self.num_source_vertices, self.num_target_vertices)))
@@ -204,9 +207,37 @@ class FaceRetargeter:
             if self.residual:
                 y += self._map(self.source_map @ (disp[f] - src.T @ d[f]))
             if w is not None:
-                y = (1 - w)[:, None] * y + w[:, None] * self._map(self.source_map @ disp[f])
+                y = (1 - w)[:, None] * y + w[:, None] * np.einsum("vab,vb->va", self.contact_maps,
+                                                                  self.source_map @ disp[f])
             out[f] = self._y0 + y
         return out
+
+    def _contact_band(self) -> None:
+        """Contact weights ``w`` (V_t,) and maps ``K`` (V_t, 3, 3) of the target (module docstring).
+
+        Each hole's band is built on the source (:func:`contact_weights`) and carried by ``C``; its
+        scale is the hole's width on the target over its width on the source (corner to corner, the
+        corners put on the two fine neutrals by the source's ``T``): the lids' travel follows the size
+        of the eyes, not of the face. ``K = c R`` with ``R`` the local frame change of the residual
+        maps (``M / s``) for local details, the identity for global ones."""
+        w_t = np.zeros(self.num_target_vertices)
+        cw_t = np.zeros(self.num_target_vertices)
+        corners_map = self.source.T
+        for w_s, corners in contact_weights(self._x0, self.source_faces, per_hole=True):
+            ends_s = corners_map[corners] @ self._fine_x0
+            ends_t = corners_map[corners] @ self._fine_y0
+            c = float(np.linalg.norm(ends_t[1] - ends_t[0]) / np.linalg.norm(ends_s[1] - ends_s[0]))
+            w = self.source_map @ w_s
+            w_t += w
+            cw_t += c * w
+        if not np.any(w_t > 0):
+            return
+        scale = np.where(w_t > 0, cw_t / np.maximum(w_t, 1e-300), 0.0)
+        self.contact_weights = np.minimum(w_t, 1.0)
+        if self.residual_maps is None:
+            self.contact_maps = scale[:, None, None] * np.eye(3)[None]
+        else:
+            self.contact_maps = (scale / self.scale)[:, None, None] * self.residual_maps
 
     def _map(self, r: np.ndarray) -> np.ndarray:
         """Per-target-vertex maps of the residual / contact terms (identity for global details)."""
@@ -256,10 +287,11 @@ def _residual_maps(h, fine_source, fine_target, T, scale: float) -> np.ndarray:
 CONTACT_BAND = 0.35
 
 
-def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTACT_BAND) -> np.ndarray:
+def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTACT_BAND, per_hole: bool = False):
     """(V,) float64 contact weights: 1 on the boundary of each inner hole (eyes, mouth: the lid and lip
     contours), falling smoothly (C1 smoothstep of the edge-path distance) to 0 at ``band`` times the
     hole's corner-to-corner width; 0 on a face without inner holes. The outer rim is not a contact.
+    ``per_hole``: a list of ((V,) weights, (2,) corner vertex indices) instead, one per hole.
 
     Why: where the source closes a gap (lids in a blink, lips in a press), the two sides of the gap
     move toward each other by exactly the gap; the wavelet retarget turns the base displacements by
@@ -278,11 +310,13 @@ def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTA
     length = np.linalg.norm(v[a] - v[b], axis=1)
     graph = sp.csr_matrix((np.r_[length, length], (np.r_[a, b], np.r_[b, a])), shape=(v.shape[0],) * 2)
     w = np.zeros(v.shape[0])
+    holes = []
     for side_a, side_b in face_holes(v, faces).values():
         loop = np.unique(np.r_[side_a, side_b])
         width = float(np.linalg.norm(v[side_a[0]] - v[side_a[-1]]))
         reach = band * width
         dist = dijkstra(graph, indices=loop, min_only=True, limit=reach)
         t = np.clip(1.0 - dist / reach, 0.0, 1.0)
-        w = np.maximum(w, t * t * (3 - 2 * t))
-    return w
+        holes.append((t * t * (3 - 2 * t), np.array([side_a[0], side_a[-1]])))
+        w = np.maximum(w, holes[-1][0])
+    return holes if per_hole else w

@@ -8,7 +8,7 @@ displacement scale)::
     sample_displacement  d = S_s (X - X0)          (c, V_n)
     residual             r = (X - X0) - T_s d      (c, V_s)
     fine retarget        e = retarget(d)            (c, V_n)
-    compose_output       Y = Y0 + (1 - w)(T_t e + M C r) + w M C D     (c, V_t)
+    compose_output       Y = Y0 + (1 - w)(T_t e + M C r) + w K C D     (c, V_t)
 
 NumPy frames go to the device a chunk at a time (bounded memory); on the cpu device the chunks run on
 one Python thread per core (a Warp cpu launch uses one core and releases the GIL). ``warp.array``
@@ -70,6 +70,8 @@ class WarpFacePipeline:
         self.add_contact = int(w is not None)
         self.contact = wp.array((w if w is not None else np.zeros(1)).astype(np.float32), dtype=wp.float32,
                                 device=dev)
+        k = pipeline.contact_maps if w is not None else np.eye(3)[None]
+        self.contact_maps = wp.array(np.ascontiguousarray(k, dtype=np.float32), dtype=wp.mat33, device=dev)
         if cpu_threads is None:
             from .warp_backend import _available_cores
             cpu_threads = _available_cores()
@@ -93,7 +95,7 @@ class WarpFacePipeline:
         e = self.fine.retarget(d)
         wp.launch(K.compose_output, dim=(c, self.vt),
                   inputs=[self.y0, *self.T_t, e, *self.C, r, self.add_residual, self.maps, x, self.x0, self.contact,
-                          self.add_contact, out],
+                          self.contact_maps, self.add_contact, out],
                   device=dev)
 
     # -- array kinds ------------------------------------------------------------------------------

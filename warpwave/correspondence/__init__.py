@@ -30,6 +30,7 @@ import scipy.sparse as sp
 from ..mesh import validate_vertices
 from .closest import SurfaceQuery, barycentric
 from .fit import FitOptions, nicp, similarity
+from .holes import harmonic_fill, inside_source_holes
 from .landmarks import MIN_LANDMARKS, LandmarkPairs, resolve_pairs
 from .maps import bary_rows, reach_weight
 from .project import project_fine
@@ -73,7 +74,9 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     the target's fine neutral), S (Vn, V_t), T (V_t, Vn), neutral (V_t, 3), faces (F_t, 3) int32,
     face_under (Ff,) int64 (target face, -1 where the fine face is off the target),
     quality (CorrespondenceQuality), and extra attributes source_map (V_t, V_s) CSR, source_faces,
-    reach (V_t,), covered (Vn,) bool, landmarks (LandmarkPairs). ValueError on bad input, before the fit.
+    reach (V_t,), covered (Vn,) bool, hole_filled (V_t,) bool (target vertices over a source hole on a
+    closed target, whose rows are harmonic combinations of the rows around: correspondence/holes.py),
+    landmarks (LandmarkPairs). ValueError on bad input, before the fit.
     """
     from ..remesher import Remesh
 
@@ -149,6 +152,23 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     source_map = _source_rows(on_src_fine, tface, tbary, ff, source, src_v, src_f, reach_skin, skin_ids,
                               len(target.vertices))
 
+    # Target surface over the source's holes (a closed eye or mouth) follows the hole's rim harmonically.
+    inner = _inner_rim_vertices(h)
+    # More than a target median edge off the fine mesh, and not on a hole of the target's own (an open
+    # target with the source's holes then keeps its barycentric rows: at most 3 entries each).
+    over_hole = inside_source_holes(tface, tdist, ff, inner, target.median_edge) & \
+        ~np.asarray(target.topology.vertex_boundary, dtype=bool)
+    hole_filled = np.zeros(len(target.vertices), dtype=bool)
+    if over_hole.any():
+        (t_skin, c_skin), filled = harmonic_fill(over_hole, np.asarray(target.topology.faces),
+                                                 [T.tocsr()[skin_ids], source_map.tocsr()[skin_ids]])
+        hole_filled[skin_ids] = np.diff(t_skin.indptr) > 3
+        if filled:
+            put = sp.csr_matrix((np.ones(len(skin_ids)), (skin_ids, np.arange(len(skin_ids)))),
+                                shape=(len(target.vertices), len(skin_ids)))
+            T, source_map = put @ t_skin, (put @ c_skin).tocsr()
+            reach[skin_ids] = np.minimum(np.asarray(t_skin.sum(axis=1)).ravel(), 1.0)
+        info["hole_filled_vertices"] = filled
     face_under = np.where(covered[ff].all(axis=1), target.skin_faces[_face_under(vertices_out, ff, face, target)], -1)
     quality = _measure(vertices_out, ff, covered, target, face_under, lm_rows, lm_t, reach, exclude, d0, width,
                        info, time.perf_counter() - t0)
@@ -158,8 +178,22 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     rm.source_faces = src_f
     rm.reach = reach
     rm.covered = covered
+    rm.hole_filled = hole_filled
     rm.landmarks = pairs
     return rm
+
+
+def _inner_rim_vertices(h) -> np.ndarray:
+    """(Vn,) bool: finest-level vertices on an inner boundary loop (a hole: eyes, mouth), not the rim."""
+    topo = h.topology(h.levels)
+    loops = topo.boundary_loops
+    out = np.zeros(topo.num_vertices, dtype=bool)
+    if len(loops) > 1:
+        outer = int(np.argmax([len(lp) for lp in loops]))
+        for k, lp in enumerate(loops):
+            if k != outer:
+                out[lp] = True
+    return out
 
 
 def _source_defaults(src_v, source_faces, source_landmarks, regions):
