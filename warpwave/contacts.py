@@ -35,14 +35,44 @@ def hole_sides(vertices: np.ndarray, loop: np.ndarray) -> tuple[np.ndarray, np.n
     return rolled[:j + 1].copy(), np.r_[rolled[j:], rolled[:1]][::-1].copy()
 
 
-def face_holes(vertices: np.ndarray, faces: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def _ring_sides(v, topo, side_a, side_b, ring: int):
+    """The vertices ``ring`` edges out from a hole's boundary, split by the nearer side and ordered
+    along the corner-to-corner axis."""
+    import scipy.sparse as sp
+
+    a, b = topo.edges[:, 0], topo.edges[:, 1]
+    adj = sp.csr_matrix((np.ones(2 * len(a)), (np.r_[a, b], np.r_[b, a])), shape=(v.shape[0],) * 2)
+    seen = set(np.r_[side_a, side_b].tolist())
+    front = sorted(seen)
+    for _ in range(ring):
+        nxt = sorted(set(adj[front].indices.tolist()) - seen)
+        seen.update(nxt)
+        front = nxt
+    idx = np.asarray(front, dtype=np.int64)
+    near_a = _point_polyline(v[idx], v[side_a]) <= _point_polyline(v[idx], v[side_b])
+    axis = v[side_a[-1]] - v[side_a[0]]
+    out = []
+    for sel in (idx[near_a], idx[~near_a]):
+        out.append(sel[np.argsort((v[sel] - v[side_a[0]]) @ axis)])
+    return out[0], out[1]
+
+
+def face_holes(vertices: np.ndarray, faces: np.ndarray, ring: int = 0) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Named hole sides of a face mesh: ``{"mouth": (a, b), "eye_left": ..., "eye_right": ...}``.
 
     The outer rim is the longest boundary loop and is skipped; the mouth is the longest of the others
     and the eyes the next two, "left" the one at larger x (the subject's left for a face looking
-    toward +z with +y up, ICT's convention). Holes beyond three are named ``hole3``, ... ."""
+    toward +z with +y up, ICT's convention). Holes beyond three are named ``hole3``, ... .
+
+    ``ring`` > 0: the two sides of the vertex ring that many edges out from each hole's boundary
+    instead (ordered along the corner axis; used as the lid and lip margins where the boundary itself is
+    the inner side of the lid: on the ICT face the eye holes' boundary closes only to 69% of its
+    neutral gap in a full blink, the ring 2 edges out to 12%)."""
     v = np.asarray(vertices, dtype=np.float64)
-    loops = MeshTopology.from_faces(faces, v.shape[0]).boundary_loops
+    topo = MeshTopology.from_faces(faces, v.shape[0])
+    if ring:
+        return {k: _ring_sides(v, topo, a, b, int(ring)) for k, (a, b) in face_holes(v, faces).items()}
+    loops = topo.boundary_loops
     length = [float(np.linalg.norm(v[lp] - v[np.roll(lp, -1)], axis=1).sum()) for lp in loops]
     order = [int(k) for k in np.argsort(length)[::-1]][1:]     # longest first, rim dropped
     out = {}

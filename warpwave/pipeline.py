@@ -78,12 +78,18 @@ class FaceRetargeter:
     backend, device : as given (device resolved for backend="warp").
     """
 
-    def __init__(self, source, target, *, residual: bool = True, contacts: bool = True, backend: str = "scipy",
+    def __init__(self, source, target, *, residual: bool = True, contacts: bool | None = None, backend: str = "scipy",
                  device=None, chunk_frames: int | None = None, **options):
         unknown = sorted(set(options) - set(_RETARGETER_OPTIONS))
         if unknown:
             raise TypeError(f"unknown option(s) {', '.join(unknown)}; accepted: "
                             f"{', '.join(_RETARGETER_OPTIONS + ('residual', 'contacts', 'backend', 'device', 'chunk_frames'))}")
+        if contacts is None:
+            # On by default, also for another topology: on the re-triangulated 2x identity000 it brings
+            # the blink's mean error from 1.98x to 1.23x of the same-topology result's; it costs the
+            # Lee Perry-Smith scan's closed mouth some stretch (jaw open: 185 of 17,672 faces flipped
+            # with it, 46 without; docs/design.md §10).
+            contacts = True
         for name, flag in (("residual", residual), ("contacts", contacts)):
             if not isinstance(flag, (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {flag!r}")
@@ -144,7 +150,8 @@ class FaceRetargeter:
             **transfer_options)``.
         landmarks : for another topology, see :func:`warpwave.correspondence.transfer`; ignored for the
             source's topology (the vertices correspond by index).
-        options : ``residual`` (default True), ``contacts`` (default True), ``backend`` ("scipy" | "warp"), ``device``,
+        options : ``residual`` (default True), ``contacts`` (default True), ``backend`` ("scipy" | "warp"),
+            ``device``,
             ``chunk_frames`` and the :class:`~warpwave.Retargeter` options (scale, frames, details,
             lifting, disk, max_twist).
         """
