@@ -389,3 +389,28 @@ def test_warp_plans_are_built_on_the_workers(project, client, reference):
     plan = tasks.Plan("k", None, np.zeros((3, 3)), np.zeros((1, 3), np.int32), None, True, {"backend": "warp"},
                       _built=object())
     assert "_built" in plan.__getstate__() and plan.__getstate__()["_built"] is None
+
+
+def test_target_of_another_topology_through_its_landmarks(project, client, ict_remesh3):
+    """The Lee Perry-Smith scan (8838 vertices, bundled with its landmarks) beside a same-topology target:
+    its plan (the correspondence, Remesh.transfer) is built once and its outputs are in its own topology,
+    equal to the public pipeline run directly."""
+    from warpwave.data import lee_perry_smith
+    tv, tf, marks = lee_perry_smith()
+    write_mesh(project / "lps.ply", tv, tf)
+    (project / "lps_landmarks.json").write_text(json.dumps({k: int(i) for k, i in marks.items()}))
+    text = (project / "batch.toml").read_text().replace(
+        'name = "villain"\nneutral = "villain.ply"', 'name = "lps"\nneutral = "lps.ply"\nlandmarks = "lps_landmarks.json"')
+    (project / "batch.toml").write_text(text.replace('files = "shots/*"', 'files = ["shots/b.npy", "shots/c.pc2"]'))
+    report = batch.run(project / "batch.toml", client=client)
+    assert _states(report) == {(s, t): "done" for s in "bc" for t in ("hero", "lps")}
+    rt = ict_remesh3.retargeter(tv, tf, marks, details="local")
+    for s in "bc":
+        out = read_animation(project / "out" / "lps" / f"{s}.npy")
+        assert out.shape[1:] == (len(tv), 3)
+        _assert_close(out, rt.retarget(read_animation(_shot_file(project, s))))
+    # the landmarks are an input of the record: touching them redoes the target's jobs only
+    st = os.stat(project / "lps_landmarks.json")
+    os.utime(project / "lps_landmarks.json", ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    rerun = batch.run(project / "batch.toml", client=client)
+    assert {j for j, s in _states(rerun).items() if s == "done"} == {("b", "lps"), ("c", "lps")}
