@@ -187,19 +187,23 @@ class Plan:
                                  lambda: _disk_plan(self.cache_dir, self.key, self._build))
         return self._built
 
+    def _hierarchy(self):
+        """The Hierarchy object the built retargeter uses (one read from the disk cache has its own)."""
+        return self._built.retargeter.hierarchy if self._built is not None else self.remesh.hierarchy
+
     def __getstate__(self):
         state = dict(self.__dict__)
         if self.options.get("backend") == "warp":
             state["_built"] = None
         elif not isinstance(self.remesh, Broken):
-            state["_wavelet_operators"] = wavelet_operators(self.remesh.hierarchy)
+            state["_wavelet_operators"] = wavelet_operators(self._hierarchy())
         return state
 
     def __setstate__(self, state):
         operators = state.pop("_wavelet_operators", None)
         self.__dict__.update(state)
         if operators is not None:
-            restore_wavelet_operators(self.remesh.hierarchy, operators)
+            restore_wavelet_operators(self._hierarchy(), operators)
 
 
 # The wavelet update operators are cached per Hierarchy object (warpwave.wavelets), not on it: an
