@@ -79,7 +79,8 @@ def test_demo_writes_every_output(demo):
         usd = True
     except ImportError:
         usd = False
-    names = ["source.pc2", "source_neutral.obj", "sheet.png", "report.json", "report.md"]
+    names = ["source.pc2", "source_neutral.obj", "sheet.png", "report.json", "report.md", "scan.pc2",
+             "scan_neutral.obj"]
     for t in ("exaggerated", "rotated"):
         names += [f"{t}.pc2", f"{t}_neutral.obj"]
         assert os.path.exists(out / f"{t}.usd") == usd
@@ -90,8 +91,10 @@ def test_demo_writes_every_output(demo):
         frames = read_animation(out / f"{t}.pc2")
         assert frames.shape == (FRAMES, 9409, 3) and frames.dtype == np.float32
         assert np.isfinite(frames).all()
+    scan = read_animation(out / "scan.pc2")   # the third target has another topology, its own vertices
+    assert scan.shape == (FRAMES, 8838, 3) and np.isfinite(scan).all()
     img = mpimg.imread(out / "sheet.png")
-    assert img.shape[:2] == (4 * 360, 3 * 320)  # rows: 4 key frames; columns: source | 2 targets
+    assert img.shape[:2] == (4 * 360, 4 * 320)  # rows: 4 key frames; columns: source | 2 targets | scan
 
 
 def test_demo_report_has_stages_and_small_errors(demo):

@@ -16,7 +16,8 @@ What :func:`run_demo` does, stage by stage (each stage is timed in the report):
 6. sheet    ``sheet.png`` (rows: the frames where each expression peaks; columns: source | targets);
             then ``report.json`` / ``report.md``.
 
-Targets: ``exaggerated`` = neutral + 2.5 (identity000 - neutral); ``rotated`` = 0.85 R_y(25 deg)
+Targets: ``scan`` = the Lee Perry-Smith head scan (another topology, corresponded by its landmarks; no
+linear reference exists for it, so it has no error table); ``exaggerated`` = neutral + 2.5 (identity000 - neutral); ``rotated`` = 0.85 R_y(25 deg)
 identity001 + (4, -2, 1) cm, retargeted with local details (global details keep world axes and do not
 turn with the face; the report gives both). Each target is retargeted with several options (see
 :func:`make_targets`) and the report lists them all; the first is written. The written runs use the
@@ -214,6 +215,11 @@ def contact_report(out: np.ndarray, reference: np.ndarray, target_neutral: np.nd
     return report
 
 
+def _face_normals(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(T, 3) unnormalised face normals."""
+    return np.cross(x[faces[:, 1]] - x[faces[:, 0]], x[faces[:, 2]] - x[faces[:, 0]])
+
+
 def _deformation_transfer(neutral, target_neutral, faces, frames):
     from .baselines import DeformationTransfer
     return DeformationTransfer(neutral, target_neutral, faces).transfer(frames)
@@ -227,8 +233,15 @@ def _usd_available() -> bool:
     return True
 
 
+# The third target: a face of another topology (the Lee Perry-Smith scan, CC BY 3.0: closed mouth
+# and eyes, 8,838 vertices, about a fifth of ICT's size), corresponded by its shipped landmarks and
+# retargeted with local details (they scale with the face).
+SCAN = "scan"
+
+
 def _output_names(targets: list[Target], usd: bool) -> list[str]:
-    names = ["source.pc2", "source_neutral.obj", "sheet.png", "report.json", "report.md"]
+    names = ["source.pc2", "source_neutral.obj", "sheet.png", "report.json", "report.md",
+             f"{SCAN}.pc2", f"{SCAN}_neutral.obj"]
     for t in targets:
         names += [f"{t.name}.pc2", f"{t.name}_neutral.obj"] + ([f"{t.name}.usd"] if usd else [])
     return names
@@ -378,6 +391,27 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
         results[tgt.name] = {"description": tgt.description, "written": "/".join(tgt.runs[0]), "runs": runs,
                              "deformation_transfer": baseline}
 
+    # A face of another topology: correspondence (one-off per target), then the same pipeline.
+    from .data import lee_perry_smith
+    scan_v, scan_f, scan_lm = lee_perry_smith()
+    rt = st.run("correspond", rm.retargeter, scan_v, scan_f, scan_lm, details="local", backend=backend,
+                device=device)
+    t = time.perf_counter()
+    scan_out = np.empty((num_frames, len(scan_v), 3))
+    for a in range(0, num_frames, chunk_frames):
+        b = min(a + chunk_frames, num_frames)
+        scan_out[a:b] = np.asarray(rt.retarget(src[a:b]))
+        st.progress(f"retarget {SCAN} (another topology)", b, num_frames)
+    st.add("retarget", time.perf_counter() - t)
+    n0 = _face_normals(scan_v, scan_f)
+    scan_report = {
+        "description": "Lee Perry-Smith head scan (CC BY 3.0), another topology: closed mouth and eyes",
+        "vertices": int(len(scan_v)), "faces": int(len(scan_f)), "details": "local", "scale": float(rt.scale),
+        "correspondence": rt.target.quality.summary(),
+        "flipped_faces_at_key_frames": {k: int(((_face_normals(scan_out[f], scan_f) * n0).sum(axis=1) < 0).sum())
+                                        for k, f in key_frames.items()},
+    }
+
     def j(name: str) -> str:
         return os.path.join(out_dir, name)
 
@@ -392,6 +426,8 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
             if usd:
                 write_animation(j(f"{tgt.name}.usd"), outputs[tgt.name], faces=faces, overwrite=overwrite,
                                 frame_rate=FRAME_RATE)
+        write_animation(j(f"{SCAN}.pc2"), scan_out.astype(np.float32), overwrite=overwrite, frame_rate=FRAME_RATE)
+        write_mesh(j(f"{SCAN}_neutral.obj"), scan_v, scan_f, overwrite=overwrite)
 
     def sheet():
         panels, titles = [], []
@@ -401,7 +437,9 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
             for tgt in targets:
                 panels.append((outputs[tgt.name][f], faces))
                 titles.append(f"{tgt.name}: {name}")
-        contact_sheet(j("sheet.png"), panels, titles, cols=1 + len(targets), limits="column")
+            panels.append((scan_out[f], scan_f))
+            titles.append(f"{SCAN} (other topology): {name}")
+        contact_sheet(j("sheet.png"), panels, titles, cols=2 + len(targets), limits="column")
 
     st.run("write", write)
     st.run("sheet", sheet)
@@ -421,6 +459,7 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
         "stages_seconds": st.seconds,
         "total_seconds": time.perf_counter() - t_total,
         "targets": results,
+        "other_topology": scan_report,
         "outputs": sorted(_output_names(targets, usd)),
     }
     _write_text(j("report.md"), report_markdown(report), overwrite)
@@ -481,6 +520,12 @@ def report_markdown(report: dict) -> str:
             lines.append(f"| {name} | {expr} | {k['frame']} | {k['rel_mean']:.4f} | {k['rel_max']:.4f} |")
     lines += ["", "Targets:", ""] + [f"- {n}: {t['description']} (written: {t['written']} frames/details)"
                                        for n, t in report["targets"].items()]
+    o = report.get("other_topology")
+    if o:
+        lines += [f"- {SCAN}: {o['description']}; {o['vertices']} vertices, {o['faces']} faces, {o['details']} "
+                  f"details, s = {o['scale']:.4f}; flipped faces at the key frames: "
+                  + ", ".join(f"{k} {v}" for k, v in o["flipped_faces_at_key_frames"].items()), "",
+                  "Correspondence of the scan:", "", "```", o["correspondence"], "```"]
     lines += ["", "The reference adds the source delta unscaled (rotated and scaled by 0.85 for the rotated "
               "face), so a scale s != 1 alone gives a relative error of |1 - s|."]
     return "\n".join(lines) + "\n"
