@@ -284,15 +284,16 @@ def _check_output(path, force: bool) -> None:
 
 def _read_mesh(path, what: str):
     """(V, F) of a mesh file, checked to be finite and a manifold, consistently oriented mesh."""
+    from .checks import first_nonfinite, location
     from .io import read_mesh
     from .mesh import MeshTopology
 
     vertices, faces = read_mesh(path)
     if faces is None or len(faces) == 0:
         raise CliError(path, f"the {what} has no faces (a mesh with triangles is needed)")
-    bad = ~np.isfinite(vertices).all(axis=1)
-    if bad.any():
-        raise CliError(path, f"vertex {int(np.flatnonzero(bad)[0])} is not finite")
+    bad = first_nonfinite(np.asarray(vertices))
+    if bad is not None:
+        raise CliError(path, f"{location(bad)} is not finite")
     try:
         MeshTopology.from_faces(faces)
     except ValueError as e:

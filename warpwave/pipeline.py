@@ -43,6 +43,7 @@ from typing import Iterable, Iterator
 import numpy as np
 import scipy.sparse as sp
 
+from .checks import check_int
 from .frames import paired_frames
 from .mesh import check_vertex_shape, validate_faces, validate_vertices
 from .retarget import DEFAULT_CHUNK_BYTES, Retargeter, _check_host_frames
@@ -130,6 +131,7 @@ class FaceRetargeter:
         if contacts and self.source_faces is not None:
             self._contact_band()
         vn = source.num_fine
+        check_int("chunk_frames", chunk_frames, 1, none_ok=True)
         self.chunk_frames = int(chunk_frames) if chunk_frames is not None else \
             max(1, DEFAULT_CHUNK_BYTES // (24 * max(vn, self.num_source_vertices, self.num_target_vertices)))
         self._warp = None
