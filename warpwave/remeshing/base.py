@@ -153,6 +153,8 @@ class BaseBuilder:
         self.uv, self.faces, self.area3, self.arcs = uv, faces, area3, arcs
         p, self.seg, self.chords, self.loop_in, self.s_in = _polygons(arcs, uv, samples)
         self.p = snap_to_grid(p)
+        if _chords_cross(self.p, self.seg).size:
+            self.p = p                              # snapping made two chords cross: keep the exact points
         self.holes = _hole_points(uv, fills, self.p, self.seg, self.loop_in, hole_loops)
         self.face_centroids = uv[faces].mean(axis=1)
 
