@@ -143,6 +143,11 @@ def test_refinement_stops_at_max_base_faces(mediapipe):
         r = remesh(v, f, levels=3, max_base_faces=220)
     q = r.quality
     assert q.base_faces <= 220 and q.refinement_stop == "max_base_faces" and not q.ok
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        quiet = remesh(v, f, levels=3, max_base_faces=220, warn=False)   # the same result, no warning
+    assert quiet.quality.reasons == q.reasons
 
 
 # ---------------------------------------------------------------------------------- hole fill fallback

@@ -208,7 +208,7 @@ def _apply(m: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
 
 def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
            hausdorff_target: float = 0.004, max_refinements: int = 6, max_base_faces: int | None = None,
-           max_fine_vertices: int = DEFAULT_MAX_FINE_VERTICES) -> Remesh:
+           max_fine_vertices: int = DEFAULT_MAX_FINE_VERTICES, warn: bool = True) -> Remesh:
     """Remesh an open manifold triangle mesh (a disk with holes) to subdivision connectivity.
 
     Parameters
@@ -228,6 +228,8 @@ def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
     max_fine_vertices : bound on the finest level's vertex count (its memory: about 2 kB per fine
         face were measured). A first base that already exceeds it at ``levels`` raises ValueError
         before the fine level is built; refinement stops short of it (as for ``max_base_faces``).
+    warn : issue a :class:`RemeshQualityWarning` when the result is not ok (a caller that reports
+        ``quality.reasons`` itself, such as the CLI, passes False).
 
     Returns a :class:`Remesh` whose ``quality.ok`` says whether every requirement holds (and
     ``quality.reasons`` why not); when it is not ok, a :class:`RemeshQualityWarning` is issued with the
@@ -286,7 +288,7 @@ def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
     limits = dict(max_refinements=max_refinements, max_base_faces=face_bound, max_fine_vertices=max_fine_vertices)
     quality = _measure(ctx, base, fine, checks, levels, rounds, t0, hausdorff_target=hausdorff_target,
                        stop=stop, stop_limit=limits.get(stop, 0), failing=int(must.size))
-    if not quality.ok:
+    if warn and not quality.ok:
         warnings.warn(RemeshQualityWarning("remesh is not ok: " + "; ".join(quality.reasons)), stacklevel=2)
     return Remesh(fine["hierarchy"], fine["x"], fine["p"], fine["S"], fine["T"], v, base, fine["centroid_tri"],
                   quality, faces=f)
