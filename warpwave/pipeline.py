@@ -14,7 +14,7 @@ correspondence of :meth:`warpwave.Remesh.transfer`), ``C`` (V_t, V_s) the point 
 surface that corresponds to each target vertex (the identity for the same topology) and ``M_v`` a 3x3
 map per target vertex (identity for global details).
 
-The residual level (DESIGN.md §10). ``to_original(sample(.))`` is not the identity: a semi-regular mesh
+The residual level (docs/design.md §10). ``to_original(sample(.))`` is not the identity: a semi-regular mesh
 of a few thousand vertices cannot represent all the motion the original mesh carries (on the ICT face at
 3 levels a blink loses 5.9% of its displacement on average and 13% at the worst lid vertex). The paper
 (§3.3) carries every wavelet level from source to target as its coefficients, ``m_hat = m``; the
@@ -24,7 +24,15 @@ neutral surfaces times the scale ``s`` for ``details="local"`` (as the local det
 through ``C`` for a target of another topology. The whole map stays linear in ``D``, a zero
 displacement still returns ``Y0`` exactly, and a face retargeted onto itself (or onto any target of its
 topology with ``s = 1`` and identical base frames) gets ``D`` back exactly: ``T_s d + r = D``.
-``residual=False`` gives the paper's map alone (what ``to_original(retarget(sample(X)))`` computed).
+
+Contacts (docs/design.md §10). Near the lid and lip contours (a band along each inner hole's boundary,
+weight ``w`` 1 on the contour and 0 at :data:`CONTACT_BAND` hole widths) the source displacement itself
+is carried, like the details: ``Y = Y0 + (1 - w) (T_t e + M C r) + w M C D``. The wavelet retarget
+turns and scales base displacements by the change of frames between the faces, which is right for the
+face as a whole but leaves lids open after a blink and can push lips through each other in a press;
+in the band the two sides of a gap move as the source's do, so they meet where the source's meet.
+Still linear in ``D``. ``residual=False, contacts=False`` gives the paper's map alone (what
+``to_original(retarget(sample(X)))`` computed).
 """
 from __future__ import annotations
 
@@ -37,7 +45,7 @@ from .frames import paired_frames
 from .mesh import check_vertex_shape, validate_faces, validate_vertices
 from .retarget import DEFAULT_CHUNK_BYTES, Retargeter, _check_host_frames
 
-__all__ = ["FaceRetargeter"]
+__all__ = ["FaceRetargeter", "contact_weights", "CONTACT_BAND"]
 
 # Options passed through to the fine-level Retargeter (its keyword arguments, less the backend's).
 _RETARGETER_OPTIONS = ("scale", "frames", "details", "lifting", "disk", "max_twist")
@@ -55,6 +63,7 @@ class FaceRetargeter:
         of the source's topology ``target`` shares the source's ``S`` and ``T``).
     retargeter : the fine-level :class:`~warpwave.Retargeter` (its ``plan``, ``scale``, frames).
     residual : bool, whether the residual level is carried.
+    contact_weights : (V_t,) float64 contact-band weights ``w`` in [0, 1], or None (no band).
     residual_maps : (V_t, 3, 3) float64 per-target-vertex maps of the residual (local details), or None
         (global details: the residual is copied).
     source_map : (V_t, V_s) CSR float64, ``C``.
@@ -65,14 +74,15 @@ class FaceRetargeter:
     backend, device : as given (device resolved for backend="warp").
     """
 
-    def __init__(self, source, target, *, residual: bool = True, backend: str = "scipy", device=None,
-                 chunk_frames: int | None = None, **options):
+    def __init__(self, source, target, *, residual: bool = True, contacts: bool = True, backend: str = "scipy",
+                 device=None, chunk_frames: int | None = None, **options):
         unknown = sorted(set(options) - set(_RETARGETER_OPTIONS))
         if unknown:
             raise TypeError(f"unknown option(s) {', '.join(unknown)}; accepted: "
-                            f"{', '.join(_RETARGETER_OPTIONS + ('residual', 'backend', 'device', 'chunk_frames'))}")
-        if not isinstance(residual, (bool, np.bool_)):
-            raise ValueError(f"residual must be True or False, got {residual!r}")
+                            f"{', '.join(_RETARGETER_OPTIONS + ('residual', 'contacts', 'backend', 'device', 'chunk_frames'))}")
+        for name, flag in (("residual", residual), ("contacts", contacts)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {flag!r}")
         if backend not in ("scipy", "warp"):
             raise ValueError(f"backend must be 'scipy' or 'warp', got {backend!r}")
         if target.hierarchy is not source.hierarchy:
@@ -80,8 +90,8 @@ class FaceRetargeter:
         self.source, self.target = source, target
         self.residual = bool(residual)
         self.backend = backend
-        self.options = dict(options, residual=self.residual, backend=backend, device=device,
-                            chunk_frames=chunk_frames)
+        self.options = dict(options, residual=self.residual, contacts=bool(contacts), backend=backend,
+                            device=device, chunk_frames=chunk_frames)
         self.num_source_vertices = source.num_original
         self.num_target_vertices = target.num_original
         self.source_faces = getattr(source, "faces", None)
@@ -106,6 +116,10 @@ class FaceRetargeter:
         if self.retargeter.details_mode == "local":
             self.residual_maps = _residual_maps(source.hierarchy, self._fine_x0, self._fine_y0, target.T,
                                                 self.scale)
+        self.contact_weights = None
+        if contacts and self.source_faces is not None:
+            w = self.source_map @ contact_weights(self._x0, self.source_faces)
+            self.contact_weights = w if np.any(w > 0) else None
         vn = source.num_fine
         self.chunk_frames = int(chunk_frames) if chunk_frames is not None else \
             max(1, DEFAULT_CHUNK_BYTES // (24 * max(vn, self.num_source_vertices, self.num_target_vertices)))
@@ -127,7 +141,7 @@ class FaceRetargeter:
             **transfer_options)``.
         landmarks : for another topology, see :func:`warpwave.correspondence.transfer`; ignored for the
             source's topology (the vertices correspond by index).
-        options : ``residual`` (default True), ``backend`` ("scipy" | "warp"), ``device``,
+        options : ``residual`` (default True), ``contacts`` (default True), ``backend`` ("scipy" | "warp"), ``device``,
             ``chunk_frames`` and the :class:`~warpwave.Retargeter` options (scale, frames, details,
             lifting, disk, max_twist).
         """
@@ -184,14 +198,19 @@ class FaceRetargeter:
             d[f] = src.S @ disp[f]
         # The fine retarget of absolute fine frames S_s X0 + d, less its target neutral: e.
         e = self.retargeter.retarget(d + self._fine_x0[None]) - self._fine_y0[None]
+        w = self.contact_weights
         for f in range(x.shape[0]):
-            out[f] = self._y0 + tgt.T @ e[f]
+            y = tgt.T @ e[f]
             if self.residual:
-                r = self.source_map @ (disp[f] - src.T @ d[f])
-                if self.residual_maps is not None:
-                    r = np.einsum("vab,vb->va", self.residual_maps, r)
-                out[f] += r
+                y += self._map(self.source_map @ (disp[f] - src.T @ d[f]))
+            if w is not None:
+                y = (1 - w)[:, None] * y + w[:, None] * self._map(self.source_map @ disp[f])
+            out[f] = self._y0 + y
         return out
+
+    def _map(self, r: np.ndarray) -> np.ndarray:
+        """Per-target-vertex maps of the residual / contact terms (identity for global details)."""
+        return r if self.residual_maps is None else np.einsum("vab,vb->va", self.residual_maps, r)
 
     def __repr__(self) -> str:
         return (f"FaceRetargeter(V_s={self.num_source_vertices}, V_t={self.num_target_vertices}, "
@@ -214,7 +233,7 @@ def _residual_maps(h, fine_source, fine_target, T, scale: float) -> np.ndarray:
     neutral meshes, which share connectivity, so the frames agree by construction; each target vertex
     takes the frame of the fine vertex that carries the largest weight in its row of ``T_t`` (the
     residual is a per-vertex detail, like the finest wavelet coefficients that local details map
-    through per-vertex frames, DESIGN.md §5)."""
+    through per-vertex frames, docs/design.md §5)."""
     topo = h.topology(h.levels)
     reference = topo.ring[topo.ring_ptr[:-1]].astype(np.int64)
     fs, ft = paired_frames(fine_source, fine_target, topo.faces, reference, mode="edge")
@@ -230,3 +249,40 @@ def _residual_maps(h, fine_source, fine_target, T, scale: float) -> np.ndarray:
     has = first >= 0
     out[has] = maps[first[has]]
     return out
+
+
+# A contour's band reaches this fraction of its hole's width (corner to corner) into the face: the
+# lids' full travel (a blink moves the whole upper lid) and the lips' margin, not the cheeks.
+CONTACT_BAND = 0.35
+
+
+def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTACT_BAND) -> np.ndarray:
+    """(V,) float64 contact weights: 1 on the boundary of each inner hole (eyes, mouth: the lid and lip
+    contours), falling smoothly (C1 smoothstep of the edge-path distance) to 0 at ``band`` times the
+    hole's corner-to-corner width; 0 on a face without inner holes. The outer rim is not a contact.
+
+    Why: where the source closes a gap (lids in a blink, lips in a press), the two sides of the gap
+    move toward each other by exactly the gap; the wavelet retarget turns the base displacements by
+    the change of frames between the faces and scales them by ``s``, which leaves the lids a little
+    open or pushes the lips through each other (measured on ICT identities: ``bench/quality.py``).
+    Near a contour the pipeline therefore carries the source displacement itself (copied, or through
+    the local maps, as the details are), which brings the two sides together where the source's meet."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from .contacts import face_holes
+    from .mesh import MeshTopology
+
+    v = np.asarray(vertices, dtype=np.float64)
+    topo = MeshTopology.from_faces(faces, v.shape[0])
+    a, b = topo.edges[:, 0], topo.edges[:, 1]
+    length = np.linalg.norm(v[a] - v[b], axis=1)
+    graph = sp.csr_matrix((np.r_[length, length], (np.r_[a, b], np.r_[b, a])), shape=(v.shape[0],) * 2)
+    w = np.zeros(v.shape[0])
+    for side_a, side_b in face_holes(v, faces).values():
+        loop = np.unique(np.r_[side_a, side_b])
+        width = float(np.linalg.norm(v[side_a[0]] - v[side_a[-1]]))
+        reach = band * width
+        dist = dijkstra(graph, indices=loop, min_only=True, limit=reach)
+        t = np.clip(1.0 - dist / reach, 0.0, 1.0)
+        w = np.maximum(w, t * t * (3 - 2 * t))
+    return w
