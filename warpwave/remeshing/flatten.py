@@ -77,7 +77,7 @@ def fan_fill(loop: np.ndarray, centre: int) -> np.ndarray:
     """(n, 3) int32 triangles closing the hole ``loop`` by a fan around a virtual ``centre`` vertex (an
     index past the mesh's vertices). It never repeats an edge of the mesh (every new edge ends at the
     centre), so the filled mesh stays a triangulated disk and the Tutte embedding cannot fold; it is the
-    fallback where the zipper folds (it squeezes sharp hole corners, DESIGN.md §9)."""
+    fallback where the zipper folds (it squeezes sharp hole corners, docs/design.md §9)."""
     lp = np.asarray(loop, dtype=np.int64)
     return np.stack([np.roll(lp, -1), lp, np.full(len(lp), centre)], axis=1).astype(np.int32)
 
