@@ -187,3 +187,36 @@ def test_zipper_fold_falls_back_to_a_fan():
     assert q.hole_fills == ("fan",) and len(q.notes) == 1 and "fan" in q.notes[0]
     assert q.loops_kept and q.faces_in_holes == 0
     np.testing.assert_allclose(r.to_original(r.sample(v)), v, atol=1e-9)
+
+
+# ------------------------------------------------------------------ density where the motion concentrates
+
+def _round_trip(rm, x, v):
+    e = np.linalg.norm(rm.to_original(rm.sample(x)) - x, axis=1)
+    d = np.linalg.norm(x - v, axis=1)
+    return e.mean() / d.mean(), e.max() / d.max()
+
+
+def test_examples_put_the_mesh_where_the_motion_is(ict, ict_remesh3):
+    """Example frames (blink, jaw open) sample the lid and lip loops 4x denser: the round trip of the
+    blink drops (measured, 3 levels: mean 0.058 -> 0.018, max 0.130 -> 0.062 of the largest
+    displacement, 22,778 fine vertices; 680 base faces without examples give 25,214 and leave it at
+    0.057 / 0.130), and held-out expressions (smile) do not get worse."""
+    v, f = ict["neutral"], ict["faces"]
+    with pytest.raises(ValueError, match="examples"):
+        remesh(v, f, examples=np.zeros((2, 10, 3)))
+    rm = remesh(v, f, levels=3, examples=np.stack([ict["blink"], ict["jawOpen"]]))
+    q = rm.quality
+    print(q.summary())
+    assert q.ok
+    rows = {}
+    for name in ("blink", "jawOpen", "smile"):
+        rows[name] = (_round_trip(ict_remesh3, ict[name], v), _round_trip(rm, ict[name], v))
+        print(f"{name}: mean / max of the largest displacement, default {rows[name][0][0]:.4f} / "
+              f"{rows[name][0][1]:.4f}, with examples {rows[name][1][0]:.4f} / {rows[name][1][1]:.4f}")
+    (dm, dx), (em, ex) = rows["blink"]
+    assert em < 0.5 * dm and ex < 0.7 * dx
+    (dm, dx), (em, ex) = rows["jawOpen"]
+    assert em < 0.8 * dm and ex < 0.9 * dx
+    (dm, dx), (em, ex) = rows["smile"]
+    assert em <= dm and ex <= dx

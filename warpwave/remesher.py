@@ -20,7 +20,11 @@ rebuilt (a few rounds); so are, while the base stays under a face cap, base face
 original vertex whose position round trip ``|T S x - x|`` exceeds half a median edge (the lip
 corners, where expressions move most). Refinement is bounded: the base never grows past
 ``max_base_faces`` (4 x the target) and a fine level over ``max_fine_vertices`` is refused with a
-ValueError before it is built.
+ValueError before it is built. Given example frames (``examples=``), the inner loops where their
+displacements vary fastest (lids, lips) are sampled up to 4x denser, which puts more of the fine mesh
+there (:mod:`warpwave.remeshing.motion`; measured on ICT, 3 levels: blink round trip mean 0.058 ->
+0.018 and max 0.130 -> 0.062 of the largest displacement, where 680 base faces without examples
+leave 0.057 / 0.130).
 
 Deterministic, and not at the mercy of float noise: the same input gives the same base mesh and maps,
 and so does the same face written with 6 decimals and read back, or moved by a random 1e-7 of its
@@ -60,6 +64,7 @@ from .remeshing.checks import check_mesh
 from .remeshing.fine import fine_parameter_points, inverse_map, surface_map
 from .remeshing.flatten import flatten, hole_corners, loop_lengths, signed_areas
 from .remeshing.locate import locate
+from .remeshing.motion import loop_refinement
 
 __all__ = ["remesh", "Remesh", "RemeshQuality", "RemeshQualityWarning", "semi_regular_remesh", "fine_vertex_count"]
 
@@ -208,7 +213,7 @@ def _apply(m: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
 
 def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
            hausdorff_target: float = 0.004, max_refinements: int = 6, max_base_faces: int | None = None,
-           max_fine_vertices: int = DEFAULT_MAX_FINE_VERTICES, warn: bool = True) -> Remesh:
+           max_fine_vertices: int = DEFAULT_MAX_FINE_VERTICES, warn: bool = True, examples=None) -> Remesh:
     """Remesh an open manifold triangle mesh (a disk with holes) to subdivision connectivity.
 
     Parameters
@@ -223,11 +228,15 @@ def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
         vertex's position round trip exceeds half a median edge are refined too, while the base
         stays under 1.5 * base_faces (300 by default).
     max_base_faces : refinement never grows the base past this many faces (default
-        ``4 * base_faces``, 720 for the default target); where it would, refinement stops and the
-        quality says so (not ok if the criteria still fail).
+        ``4 * base_faces``, 720 for the default target, or twice the first base if that is larger,
+        as ``examples`` can make it); where it would, refinement stops and the quality says so (not
+        ok if the criteria still fail).
     max_fine_vertices : bound on the finest level's vertex count (its memory: about 2 kB per fine
         face were measured). A first base that already exceeds it at ``levels`` raises ValueError
         before the fine level is built; refinement stops short of it (as for ``max_base_faces``).
+    examples : optional (E, V, 3) or (V, 3) frames of the input's topology (expressions): the inner loops
+        (lids, lips) where their displacements vary fastest get up to 4x the boundary samples, so more
+        of the semi-regular mesh goes where the motion concentrates (:mod:`warpwave.remeshing.motion`).
     warn : issue a :class:`RemeshQualityWarning` when the result is not ok (a caller that reports
         ``quality.reasons`` itself, such as the CLI, passes False).
 
@@ -251,9 +260,17 @@ def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
                          "lower base_faces")
     levels = int(levels)
     v, f, topo = check_mesh(vertices, faces)
+    if examples is not None:
+        examples = validate_vertices(examples, v.shape[0], name="examples")
+        examples = examples.reshape(-1, v.shape[0], 3)
     ctx = _Context.build(v, f, topo)
-    builder = ctx.builder(ctx.area3.sum() / n_target)
+    factor = None if examples is None else loop_refinement(v, f, topo.boundary_loops, ctx.outer, examples, ctx.area3)
+    builder = ctx.builder(ctx.area3.sum() / n_target, factor)
     base = _base_near_count(builder, 1.0 / n_target, n_target)
+    if max_base_faces is None:
+        # Example-driven loop sampling can make the first base larger than the target; the bound is on
+        # what refinement adds.
+        face_bound = max(face_bound, 2 * len(base.faces))
     nv = fine_vertex_count(base.faces, levels)
     if nv > max_fine_vertices:
         raise ValueError(f"levels={levels} on a base of {len(base.faces)} faces gives {nv:,} fine vertices "
@@ -332,11 +349,13 @@ class _Context:
         c.median_edge = float(np.median(np.linalg.norm(v[topo.edges[:, 0]] - v[topo.edges[:, 1]], axis=1)))
         return c
 
-    def builder(self, area_target: float) -> BaseBuilder:
+    def builder(self, area_target: float, loop_factor: np.ndarray | None = None) -> BaseBuilder:
         """Boundary sampled at the edge length of an equilateral triangle of the target area; hole
-        corners kept, at least 3 base edges per hole side and 8 on the rim."""
+        corners kept, at least 3 base edges per hole side and 8 on the rim. ``loop_factor`` (L,)
+        divides a loop's spacing and multiplies its minimum pieces (see :mod:`.remeshing.motion`)."""
         spacing = np.sqrt(4 * area_target / np.sqrt(3))
         loops = self.arcs.loops
+        k = np.ones(len(loops)) if loop_factor is None else np.asarray(loop_factor, dtype=np.float64)
         anchors, pieces = [], []
         for l, lp in enumerate(loops):
             if l == self.outer:
@@ -345,8 +364,8 @@ class _Context:
             else:
                 i, j = hole_corners(self.v, lp)
                 anchors.append(self.arcs.vertex_arc(l)[[i, j]])
-                pieces.append(3)
-        samples = sample_boundary(self.arcs, anchors, spacing, pieces)
+                pieces.append(int(round(3 * k[l])))
+        samples = sample_boundary(self.arcs, anchors, spacing / k, pieces)
         # Budget: each face's share of the total 3D area, so the base area target is 1 / base_faces.
         return BaseBuilder(self.uv_filled, self.f, self.area3 / self.area3.sum(), self.arcs, samples, self.fills,
                            self.holes)

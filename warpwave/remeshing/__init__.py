@@ -9,4 +9,5 @@ The public entry point is :mod:`warpwave.remesher`; these modules are internal:
 - :mod:`.base`     the 2D base triangulation (Shewchuk's Triangle), sized by 3D area
 - :mod:`.fine`     semi-regular points in the parameter domain and the sparse maps to and from the surface
 - :mod:`.quality`  the quality report
+- :mod:`.motion`   boundary-loop sampling factors from example frames (``remesh(examples=...)``)
 """

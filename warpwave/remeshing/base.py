@@ -39,17 +39,19 @@ class BaseMesh:
     chords: np.ndarray = field(repr=False)
 
 
-def sample_boundary(arcs: LoopArcs, anchors: list[np.ndarray], spacing: float, min_pieces: list[int]):
+def sample_boundary(arcs: LoopArcs, anchors: list[np.ndarray], spacing, min_pieces: list[int]):
     """Arc positions sampling each loop: every anchor (sorted arc positions) kept, each stretch between
-    anchors cut into ``max(min_pieces, round(len / spacing))`` equal pieces. Returns a list of arrays."""
+    anchors cut into ``max(min_pieces, round(len / spacing))`` equal pieces. ``spacing``: one length or
+    one per loop. Returns a list of arrays."""
     out = []
+    spacing = np.broadcast_to(np.asarray(spacing, dtype=np.float64), (len(anchors),))
     for l, anc in enumerate(anchors):
         length = arcs.length(l)
         anc = np.sort(np.asarray(anc, dtype=np.float64))
         nxt = np.r_[anc[1:], anc[0] + length]
         pts = []
         for a, b in zip(anc, nxt):
-            m = max(int(min_pieces[l]), int(round((b - a) / spacing)))
+            m = max(int(min_pieces[l]), int(round((b - a) / spacing[l])))
             pts.append(a + (b - a) * np.arange(m) / m)
         out.append(np.mod(np.concatenate(pts), length))
     return out
