@@ -220,3 +220,7 @@ def test_examples_put_the_mesh_where_the_motion_is(ict, ict_remesh3):
     assert em < 0.8 * dm and ex < 0.9 * dx
     (dm, dx), (em, ex) = rows["smile"]
     assert em <= dm and ex <= dx
+    # The same face and examples at 6 decimals give the same base (12 samples per mouth side put one on
+    # the loop's start, at 0 or the perimeter by its last bits, which reordered the base vertices).
+    again = remesh(np.round(v, 6), f, levels=3, examples=np.round(np.stack([ict["blink"], ict["jawOpen"]]), 6))
+    _same_base(again, rm)

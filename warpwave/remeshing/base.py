@@ -53,8 +53,16 @@ def sample_boundary(arcs: LoopArcs, anchors: list[np.ndarray], spacing, min_piec
         for a, b in zip(anc, nxt):
             m = max(int(min_pieces[l]), int(round((b - a) / spacing[l])))
             pts.append(a + (b - a) * np.arange(m) / m)
-        out.append(np.mod(np.concatenate(pts), length))
+        out.append(wrap_arc(np.concatenate(pts), length))
     return out
+
+
+def wrap_arc(s: np.ndarray, length: float) -> np.ndarray:
+    """Arc positions taken modulo the perimeter, with those within 1e-6 of the perimeter put at 0:
+    a sample on the loop's start is otherwise 0 or ``length - 1e-16`` by its last bits, and comes
+    first or last when the samples are sorted (which renumbers the base vertices)."""
+    s = np.mod(np.asarray(s, dtype=np.float64), length)
+    return np.where(s > length * (1 - 1e-6), 0.0, s)
 
 
 def snap_to_grid(p: np.ndarray) -> np.ndarray:
@@ -112,7 +120,7 @@ def _polygons(arcs: LoopArcs, uv: np.ndarray, samples: list[np.ndarray]):
         ch = np.vstack(chords)[bad]
         for l in range(len(samples)):
             sel = ch[ch[:, 0] == l]
-            mids = LoopArcs.midpoint(sel[:, 1], sel[:, 2], arcs.length(l))
+            mids = wrap_arc(LoopArcs.midpoint(sel[:, 1], sel[:, 2], arcs.length(l)), arcs.length(l))
             samples[l] = np.unique(np.r_[samples[l], mids])
     raise ValueError("could not sample the boundary loops into simple, disjoint polygons")
 
