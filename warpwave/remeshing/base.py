@@ -39,20 +39,30 @@ class BaseMesh:
     chords: np.ndarray = field(repr=False)
 
 
-def sample_boundary(arcs: LoopArcs, anchors: list[np.ndarray], spacing: float, min_pieces: list[int]):
+def sample_boundary(arcs: LoopArcs, anchors: list[np.ndarray], spacing, min_pieces: list[int]):
     """Arc positions sampling each loop: every anchor (sorted arc positions) kept, each stretch between
-    anchors cut into ``max(min_pieces, round(len / spacing))`` equal pieces. Returns a list of arrays."""
+    anchors cut into ``max(min_pieces, round(len / spacing))`` equal pieces. ``spacing``: one length or
+    one per loop. Returns a list of arrays."""
     out = []
+    spacing = np.broadcast_to(np.asarray(spacing, dtype=np.float64), (len(anchors),))
     for l, anc in enumerate(anchors):
         length = arcs.length(l)
         anc = np.sort(np.asarray(anc, dtype=np.float64))
         nxt = np.r_[anc[1:], anc[0] + length]
         pts = []
         for a, b in zip(anc, nxt):
-            m = max(int(min_pieces[l]), int(round((b - a) / spacing)))
+            m = max(int(min_pieces[l]), int(round((b - a) / spacing[l])))
             pts.append(a + (b - a) * np.arange(m) / m)
-        out.append(np.mod(np.concatenate(pts), length))
+        out.append(wrap_arc(np.concatenate(pts), length))
     return out
+
+
+def wrap_arc(s: np.ndarray, length: float) -> np.ndarray:
+    """Arc positions taken modulo the perimeter, with those within 1e-6 of the perimeter put at 0:
+    a sample on the loop's start is otherwise 0 or ``length - 1e-16`` by its last bits, and comes
+    first or last when the samples are sorted (which renumbers the base vertices)."""
+    s = np.mod(np.asarray(s, dtype=np.float64), length)
+    return np.where(s > length * (1 - 1e-6), 0.0, s)
 
 
 def snap_to_grid(p: np.ndarray) -> np.ndarray:
@@ -110,7 +120,7 @@ def _polygons(arcs: LoopArcs, uv: np.ndarray, samples: list[np.ndarray]):
         ch = np.vstack(chords)[bad]
         for l in range(len(samples)):
             sel = ch[ch[:, 0] == l]
-            mids = LoopArcs.midpoint(sel[:, 1], sel[:, 2], arcs.length(l))
+            mids = wrap_arc(LoopArcs.midpoint(sel[:, 1], sel[:, 2], arcs.length(l)), arcs.length(l))
             samples[l] = np.unique(np.r_[samples[l], mids])
     raise ValueError("could not sample the boundary loops into simple, disjoint polygons")
 
@@ -153,6 +163,8 @@ class BaseBuilder:
         self.uv, self.faces, self.area3, self.arcs = uv, faces, area3, arcs
         p, self.seg, self.chords, self.loop_in, self.s_in = _polygons(arcs, uv, samples)
         self.p = snap_to_grid(p)
+        if _chords_cross(self.p, self.seg).size:
+            self.p = p                              # snapping made two chords cross: keep the exact points
         self.holes = _hole_points(uv, fills, self.p, self.seg, self.loop_in, hole_loops)
         self.face_centroids = uv[faces].mean(axis=1)
 
