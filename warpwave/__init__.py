@@ -58,9 +58,12 @@ _EXPORTS = {
     "AnimationWriter": "io",
     "AnimationFileError": "io",
     "Remesh": "remesher",
+    "RemeshQualityWarning": "remesher",
+    "FaceRetargeter": "pipeline",
 }
 _SUBMODULES = {"baselines", "io", "data", "mesh", "hierarchy", "butterfly", "wavelets", "frames",
-               "retarget", "remesher", "remeshing", "warp_backend"}
+               "retarget", "remesher", "remeshing", "warp_backend", "pipeline", "correspondence",
+               "contacts", "rig", "checks"}
 
 __all__ = sorted(_EXPORTS) + ["baselines", "io", "data"]
 

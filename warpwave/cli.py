@@ -414,7 +414,7 @@ def _build_pipeline(args, s_v, s_f, t_v, t_f, landmarks, backend, device, say):
     else:
         t = time.perf_counter()
         try:
-            rm = remesh(s_v, s_f, levels=args.levels, base_faces=args.base_faces)
+            rm = remesh(s_v, s_f, levels=args.levels, base_faces=args.base_faces, warn=False)
         except ValueError as e:
             raise CliError(args.source_neutral, f"cannot remesh: {e}") from e
         h = rm.hierarchy

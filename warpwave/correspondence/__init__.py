@@ -1,4 +1,4 @@
-"""Correspondence between faces of different topology (DESIGN.md §11, issue 13).
+"""Correspondence between faces of different topology (docs/design.md §11, issue 13).
 
 ``transfer(source, vertices, faces, landmarks)`` puts the source remesh's finest semi-regular vertices on
 the target surface and returns a :class:`~warpwave.remesher.Remesh` of the target that shares the
@@ -255,7 +255,7 @@ def _source_rows(points, tface, tbary, ff, source, src_v, src_f, reach, rows, nr
 def _face_under(x, ff, vface, target: TargetMesh) -> np.ndarray:
     """(Ff,) skin face under each fine face's centroid, among the target faces its three vertices lie in
     (through the map: a closest-point search would jump to the other lip where the target
-    self-intersects at the mouth corners, DESIGN.md §9)."""
+    self-intersects at the mouth corners, docs/design.md §9)."""
     cen = x[ff].mean(axis=1)
     best = np.full(len(ff), np.inf)
     out = vface[ff[:, 0]].copy()
