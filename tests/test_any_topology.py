@@ -115,3 +115,34 @@ def test_real_face_of_another_topology(ict, lps, tmp_path):
     back = read_animation(tmp_path / "lps.pc2")
     assert back.shape == (3, len(tv), 3)
     np.testing.assert_allclose(back, out, rtol=0, atol=1e-6 * rt.target.quality.diagonal)
+
+
+def test_cli_retargets_onto_another_topology(ict, ict_remesh3, tmp_path, capsys):
+    """`warpwave retarget --target-landmarks`: the scan's own topology comes out, equal to the library's
+    pipeline; without landmarks one clear error names the target and what to pass."""
+    import json
+
+    from warpwave.cli import main
+    from warpwave.io import read_animation, write_mesh
+
+    tv, tf, lm = lee_perry_smith()
+    v, f = ict["neutral"], ict["faces"]
+    write_mesh(tmp_path / "s.obj", v, f)
+    write_mesh(tmp_path / "t.obj", tv, tf)
+    (tmp_path / "t.json").write_text(json.dumps({k: (int(x) if np.ndim(x) == 0 else x) for k, x in lm.items()}))
+    frames = np.stack([v, ict["jawOpen"]])
+    np.save(tmp_path / "a.npy", frames)
+    common = ["retarget", "--source-neutral", str(tmp_path / "s.obj"), "--source-anim", str(tmp_path / "a.npy"),
+              "--target-neutral", str(tmp_path / "t.obj")]
+    assert main(common + ["--out", str(tmp_path / "none.npy")]) == 2
+    err = capsys.readouterr().err
+    assert "t.obj" in err and "--target-landmarks" in err and len(err.strip().splitlines()) == 1
+    assert main(common + ["--target-landmarks", str(tmp_path / "t.json"), "--details", "local",
+                          "--out", str(tmp_path / "o.npy")]) == 0
+    out = capsys.readouterr().out
+    assert "corresponded" in out
+    got = read_animation(tmp_path / "o.npy")
+    assert got.shape == (2, len(tv), 3)
+    np.testing.assert_allclose(got[0], tv, rtol=0, atol=1e-9)          # zero motion: the scan's neutral
+    want = ict_remesh3.retargeter(tv, tf, lm, details="local").retarget(frames)   # remeshing is deterministic
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())
