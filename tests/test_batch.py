@@ -414,3 +414,18 @@ def test_target_of_another_topology_through_its_landmarks(project, client, ict_r
     os.utime(project / "lps_landmarks.json", ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
     rerun = batch.run(project / "batch.toml", client=client)
     assert {j for j, s in _states(rerun).items() if s == "done"} == {("b", "lps"), ("c", "lps")}
+
+
+def test_a_source_that_cannot_be_remeshed_fails_every_job_once(project, client, monkeypatch):
+    import warpwave.remesher
+
+    def refuse(*args, **kwargs):
+        raise ValueError("the mesh has 2 boundary components touching at vertex 7")
+    monkeypatch.setattr(warpwave.remesher, "remesh", refuse)
+    text = (project / "batch.toml").read_text()
+    (project / "batch.toml").write_text(text.replace(f"levels = {LEVELS}", "levels = 2\nbase_faces = 77"))  # new key
+    report = batch.run(project / "batch.toml", client=client)
+    assert report.count("failed") == 6
+    assert all("actor.ply: cannot remesh the source: the mesh has 2 boundary components" in j.reason
+               for j in report.jobs)
+    assert _files(project) == {"batch-report.json", "hero", "villain"}

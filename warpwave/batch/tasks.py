@@ -128,7 +128,8 @@ def remesh_source(key: str, path: str, levels: int, base_faces: int | None, cach
         if h is not None:
             return semi_regular_remesh(h, v)
         BUILDS["remesh"] += 1
-        return remesh(v, f, levels=levels, base_faces=base_faces)
+        # no warning on the worker: a failed quality check becomes the jobs' reason below
+        return remesh(v, f, levels=levels, base_faces=base_faces, warn=False)
     try:
         rm = cached(key, lambda: disk_cached(cache_dir, f"remesh-{key}", build))
     except ValueError as e:
