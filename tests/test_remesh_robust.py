@@ -125,7 +125,7 @@ def test_fine_level_bound_raises_before_building(mediapipe):
         remesh(v, f, levels=4, max_fine_vertices=10_000)
     with pytest.raises(ValueError, match="exceeds max_base_faces=100"):
         remesh(v, f, base_faces=200, max_base_faces=100)
-    with pytest.raises(ValueError, match="max_fine_vertices must be an integer"):
+    with pytest.raises(ValueError, match="max_fine_vertices must be (an integer )?>= 3"):
         remesh(v, f, max_fine_vertices=0)
 
 

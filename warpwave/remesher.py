@@ -55,6 +55,7 @@ import warnings
 import numpy as np
 import scipy.sparse as sp
 
+from .checks import check_int
 from .hierarchy import Hierarchy
 from .mesh import face_areas, validate_vertices
 from .remeshing import quality as q
@@ -312,8 +313,7 @@ def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
 
 
 def _check_count(name: str, value, lowest: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lowest:
-        raise ValueError(f"{name} must be an integer >= {lowest}, got {value!r}")
+    check_int(name, value, lowest)
 
 
 def fine_vertex_count(base_faces: np.ndarray, levels: int) -> int:
