@@ -33,6 +33,7 @@ _EXPORTS = {
     "AnimationWriter": "io",
     "AnimationFileError": "io",
     "Remesh": "remesher",
+    "view": "viewer",
 }
 _SUBMODULES = {"baselines", "io", "data", "mesh", "hierarchy", "butterfly", "wavelets", "frames",
                "retarget", "remesher", "remeshing", "warp_backend"}

@@ -1,4 +1,4 @@
-"""The ``warpwave`` command: ``demo``, ``retarget`` and ``render``.
+"""The ``warpwave`` command: ``demo``, ``retarget``, ``render`` and ``view``.
 
 This is the only module of warpwave that prints or draws progress bars (tqdm, from the ``demo``
 extra; without it the commands run without a bar). Every failure caused by the input (a missing or
@@ -212,6 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--force", action="store_true", help="replace the PNG if it exists")
     _add_common(v)
     v.set_defaults(func=cmd_render)
+    _add_view_parser(sub)
     return parser
 
 
@@ -534,6 +535,128 @@ def cmd_render(args) -> int:
     titles = [f"frame {i}" for i in frames]
     w, h = contact_sheet(args.out, [(v, faces) for v in data], titles, cols=cols, **opts)
     print(f"wrote {args.out} ({w}x{h} pixels, {len(data)} frames)")
+    return 0
+
+
+# --- view ---------------------------------------------------------------------------------------
+def _add_view_parser(sub) -> None:
+    w = sub.add_parser(
+        "view", help="live browser viewer: the source and its targets, retargeted frame by frame as it plays",
+        description="Serve a browser viewer (viser, from the 'view' extra) that plays the source animation "
+                    "next to its targets, retargeting every displayed frame live through the preview path "
+                    "(Warp on the GPU when present, else on the CPU). Scale, frames and details modes "
+                    "switch while it plays; an error overlay colours each target by its distance to "
+                    "delta transfer or to --reference. Stop with Ctrl-C.")
+    w.add_argument("--demo", action="store_true",
+                   help="the bundled ICT face and the demo's performance and targets (no files needed)")
+    w.add_argument("--source-neutral", metavar="S", help="source face, neutral expression (mesh)")
+    w.add_argument("--source-anim", metavar="A", help="source animation (frames of S's vertices)")
+    w.add_argument("--target-neutral", nargs="+", metavar="T", help="one or more target neutral meshes "
+                   "(S's topology)")
+    w.add_argument("--reference", nargs="+", metavar="R", default=None,
+                   help="per target, an animation to measure the error overlay against")
+    w.add_argument("--levels", type=_positive_int, default=3, metavar="L",
+                   help="subdivision levels of the source remesh (default 3)")
+    w.add_argument("--base-faces", type=_positive_int, default=None, metavar="N",
+                   help="approximate face count of the remesher's base mesh (default: the remesher's)")
+    w.add_argument("--scale", type=_scale_arg, default="length", metavar="{length,area,NUMBER}",
+                   help="initial displacement scale (default 'length'; changeable on the page)")
+    w.add_argument("--frames", dest="frame_mode", choices=("principal", "edge"), default="principal",
+                   help="initial local frames mode (default principal)")
+    w.add_argument("--details", choices=("global", "local"), default="global",
+                   help="initial details mode (default global)")
+    w.add_argument("--backend", choices=("warp", "scipy"), default="warp",
+                   help="'warp' (default, float32 kernels) or 'scipy' (float64 reference, CPU)")
+    w.add_argument("--device", default=None, metavar="{cpu,cuda,cuda:N}",
+                   help="Warp device (default: cuda:0 when present, else cpu)")
+    w.add_argument("--frame-rate", type=float, default=None, metavar="FPS",
+                   help="performance frame rate (default: the file's, else 24)")
+    w.add_argument("--max-fps", type=float, default=60.0, metavar="FPS",
+                   help="cap of displayed frames per second (default 60; in-between frames are exact)")
+    w.add_argument("--host", default="127.0.0.1",
+                   help="address to bind (default 127.0.0.1: this machine only). Anything else shares the "
+                        "viewer on the network WITHOUT authentication")
+    w.add_argument("--port", type=_positive_int, default=8080, help="port (default 8080; the next free one "
+                   "if taken)")
+    _add_common(w)
+    w.set_defaults(func=cmd_view)
+
+
+def _view_inputs(args) -> dict:
+    """The keyword arguments of warpwave.view from --demo or the input files (checked up front)."""
+    if args.demo:
+        if args.source_neutral or args.source_anim or args.target_neutral or args.reference:
+            raise CliError(None, "--demo takes no input files")
+        from .viewer import demo_inputs
+
+        return demo_inputs()
+    missing = [n for n, v in (("--source-neutral", args.source_neutral), ("--source-anim", args.source_anim),
+                              ("--target-neutral", args.target_neutral)) if not v]
+    if missing:
+        raise CliError(None, f"give --demo or all of --source-neutral, --source-anim, --target-neutral "
+                             f"(missing {', '.join(missing)})")
+    from .io import open_animation
+
+    s_v, s_f = _read_mesh(args.source_neutral, "source neutral mesh")
+    targets = []
+    for path in args.target_neutral:
+        t_v, t_f = _read_mesh(path, "target neutral mesh")
+        if len(t_v) != len(s_v) or t_f.shape != s_f.shape or not np.array_equal(t_f, s_f):
+            raise CliError(path, f"target neutral's topology differs from the source neutral {args.source_neutral} "
+                                 f"({len(t_v)} vs {len(s_v)} vertices; they must share one topology)")
+        targets.append(t_v)
+    reader = _open_source_animation(args.source_anim, len(s_v), args.source_neutral)
+    references = None
+    if args.reference is not None:
+        if len(args.reference) != len(targets):
+            raise CliError(None, f"{len(args.reference)} --reference files for {len(targets)} targets")
+        references = []
+        for path in args.reference:
+            r = open_animation(path)
+            if (r.num_frames, r.num_vertices) != (reader.num_frames, len(s_v)):
+                raise CliError(path, f"reference has {r.num_frames} frames of {r.num_vertices} vertices, the source "
+                                     f"animation {reader.num_frames} of {len(s_v)}")
+            references.append(r)
+    names = [os.path.splitext(os.path.basename(p))[0] for p in args.target_neutral]
+    return dict(source_neutral=s_v, faces=s_f, source_frames=reader, targets=targets, target_names=names,
+                references=references, frame_rate=getattr(reader, "frame_rate", None))
+
+
+def cmd_view(args) -> int:
+    try:
+        from .viewer import view, viser_available
+    except ImportError as e:
+        raise CliError(None, f"the viewer is not available ({e})") from e
+    if not viser_available():
+        raise CliError(None, "warpwave view needs viser: pip install 'warpwave[view]'")
+    device = args.device
+    if args.backend == "warp":
+        if device is None:
+            _backend(argparse.Namespace(device="cpu", backend="warp", debug=args.debug))  # quiet Warp
+            import warp
+
+            device = "cuda:0" if warp.is_cuda_available() else "cpu"
+        backend, device = _backend(argparse.Namespace(device=device, backend="warp", debug=args.debug))
+    else:
+        backend, device = _backend(argparse.Namespace(device=device or "cpu", backend="scipy", debug=args.debug))
+    kwargs = _view_inputs(args)
+    rate = args.frame_rate or kwargs.pop("frame_rate", None) or 24.0
+    kwargs.pop("frame_rate", None)
+    print("remeshing and planning ...", flush=True)
+    viewer = view(**kwargs, levels=args.levels, base_faces=args.base_faces, scale=args.scale,
+                  frames=args.frame_mode, details=args.details, backend=backend, device=device,
+                  frame_rate=rate, host=args.host, port=args.port, max_fps=args.max_fps)
+    with viewer:
+        print(f"warpwave view: {viewer.url} ({backend}" + (f" on {device}" if device else "") + "); Ctrl-C to stop",
+              flush=True)
+        if args.host not in ("127.0.0.1", "localhost", "::1"):
+            print(f"warning: the viewer is shared on {args.host}:{viewer.port} with no authentication: anyone "
+                  "who can reach it can watch the animation and change its settings", file=sys.stderr, flush=True)
+        try:
+            with _terminate_as_interrupt():
+                viewer.wait()
+        except KeyboardInterrupt:
+            print("warpwave view: stopped", flush=True)
     return 0
 
 

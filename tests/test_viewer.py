@@ -1,0 +1,366 @@
+"""The live viewer (warpwave/viewer.py): the frame engine without a browser, the command line, and the
+page itself driven in a real headless chromium (Debian's package, installed by .ci/run) through
+playwright, WebGL rendered by SwiftShader.
+
+The browser test checks on screenshots that the faces are drawn, that the frame advances while playing
+(the mouth region changes during a jaw-open ramp), that switching details mode re-plans and changes
+the rotated target but not the source, that the error overlay colours the targets, that the page shows
+the fps and the retarget time, and that the page fetched nothing from outside this machine.
+"""
+from __future__ import annotations
+
+import io
+import os
+import re
+import shutil
+import socket
+import time
+
+import numpy as np
+import pytest
+
+viser = pytest.importorskip("viser", reason="the 'view' extra (viser) is not installed")
+
+from warpwave.demo import make_targets  # noqa: E402
+from warpwave.viewer import LivePlayer, PlanOptions, ViewTarget, error_colors, view  # noqa: E402
+
+RAMP_FRAMES = 96        # a 4 s jaw-open ramp at 24 fps: the mouth keeps opening between two screenshots
+VIEWPORT = (1000, 380)
+BROWSER_ARGS = ["--enable-unsafe-swiftshader", "--use-gl=angle", "--use-angle=swiftshader"]
+
+
+@pytest.fixture(scope="module")
+def jaw_ramp(ict):
+    """(RAMP_FRAMES, 9409, 3): the jaw opens linearly from 0 to 1."""
+    w = np.linspace(0.0, 1.0, RAMP_FRAMES)
+    return ict["neutral"][None] + w[:, None, None] * (ict["jawOpen"] - ict["neutral"])[None]
+
+
+@pytest.fixture(scope="module")
+def demo_targets(ict):
+    return make_targets(ict["neutral"])
+
+
+@pytest.fixture(scope="module")
+def rolled(ict):
+    """identity001 at 0.9 size, rolled 90 degrees about the view axis (+z): global details keep world
+    axes, local ones turn with the face (at 0.9 jaw open they differ by up to 0.4 cm at 76 vertices of
+    the lips and chin, measured with the scipy backend)."""
+    a = np.radians(90.0)
+    r = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    return 0.9 * ict["identity001"] @ r.T
+
+
+# --- the frame engine, no browser -------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def scipy_player(ict_remesh3, jaw_ramp, demo_targets):
+    rot = demo_targets[1]
+    return LivePlayer(ict_remesh3, jaw_ramp, [ViewTarget("rotated", rot.neutral)], PlanOptions(details="local"),
+                      backend="scipy")
+
+
+def test_in_between_frames_are_exact_retargets(scipy_player):
+    """Retargeting is affine in the frame, so the retarget of the interpolated source equals the
+    interpolation of the two retargeted neighbours (float64: 1e-9 of the displacement)."""
+    a, b, mid = (scipy_player.evaluate(t) for t in (40.0, 41.0, 40.25))
+    assert np.allclose(mid.source, 0.75 * a.source + 0.25 * b.source, atol=1e-12)
+    expected = 0.75 * a.targets[0] + 0.25 * b.targets[0]
+    scale = np.abs(b.targets[0] - scipy_player.targets[0].neutral).max()
+    assert scale > 0.1                       # the jaw moves (cm)
+    assert np.abs(mid.targets[0] - expected).max() < 1e-9 * max(scale, 1.0)
+    # time wraps: frame F is frame 0
+    assert np.array_equal(scipy_player.evaluate(RAMP_FRAMES).source, scipy_player.evaluate(0).source)
+
+
+def test_error_modes(scipy_player, jaw_ramp):
+    p = scipy_player
+    p.error_mode = "off"
+    assert p.evaluate(50).errors == [None]
+    p.error_mode = "delta transfer"
+    r = p.evaluate(50)
+    ref = p.targets[0].neutral + (jaw_ramp[50] - p.source_neutral)
+    assert np.allclose(r.errors[0], np.linalg.norm(r.targets[0] - ref, axis=1), atol=1e-12)
+    assert r.errors[0].max() > 0.05           # a rotated, rescaled face is not a delta copy
+    p.error_mode = "reference"                # no reference given: no error shown
+    assert p.evaluate(50).errors == [None]
+    p.error_mode = "off"
+
+
+def test_replan_swaps_when_ready_and_keeps_serving(ict_remesh3, jaw_ramp, demo_targets):
+    rot = demo_targets[1]
+    p = LivePlayer(ict_remesh3, jaw_ramp, [ViewTarget("rotated", rot.neutral)], PlanOptions(details="global"),
+                   backend="scipy")
+    before = p.evaluate(80).targets[0]
+    done = []
+    p.replan(PlanOptions(details="local"), on_done=done.append)
+    during = p.evaluate(80).targets[0]        # the old plan or the new one, never a failure
+    assert during.shape == before.shape
+    assert p.wait_for_plan(60)
+    assert done == [PlanOptions(details="local")] and p.options.details == "local"
+    after = p.evaluate(80).targets[0]
+    # global details keep world axes on a face turned by 25 degrees: local ones turn with it (cm)
+    assert np.abs(after - before).max() > 0.05
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(scale=-1.0), "scale"), (dict(scale="volume"), "scale"), (dict(details="world"), "details"),
+    (dict(frames="sideways"), "frames"),
+])
+def test_plan_options_are_checked(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PlanOptions(**kwargs)
+
+
+def test_bad_inputs_fail_before_remeshing(ict):
+    v, f = ict["neutral"], ict["faces"]
+    with pytest.raises(ValueError, match="target 0"):
+        view(v, f, v[None], [v[:100]], remesh=object())
+    with pytest.raises(ValueError, match="targets but"):
+        view(v, f, v[None], [v], target_names=["a", "b"])
+
+
+def test_error_colors_scale():
+    c = error_colors(np.array([0.0, 0.5, 1.0, 7.0]), 1.0)
+    assert c.dtype == np.uint8 and c.shape == (4, 3)
+    assert tuple(c[0]) == (190, 210, 235) and tuple(c[2]) == (215, 30, 30) and tuple(c[3]) == tuple(c[2])
+    assert tuple(c[1]) == (250, 215, 60)
+
+
+# --- the command line ---------------------------------------------------------------------------------
+def test_cli_needs_demo_or_inputs(capsys):
+    from warpwave.cli import main
+
+    assert main(["view"]) == 2
+    assert "--source-neutral" in capsys.readouterr().err
+
+
+def test_cli_warns_when_shared(monkeypatch, capsys):
+    """--host other than loopback prints the no-authentication warning (view itself stubbed out: the
+    browser test below runs the real one)."""
+    import warpwave.viewer as viewer_module
+    from warpwave.cli import main
+
+    seen = {}
+
+    class FakeViewer:
+        url, port = "http://0.0.0.0:9", 9
+
+        def wait(self):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+    def fake_view(**kwargs):
+        seen.update(kwargs)
+        return FakeViewer()
+
+    monkeypatch.setattr(viewer_module, "view", fake_view)
+    assert main(["view", "--demo", "--host", "0.0.0.0", "--backend", "scipy", "--details", "local"]) == 0
+    out = capsys.readouterr()
+    assert "no authentication" in out.err and "http://0.0.0.0:9" in out.out
+    assert seen["host"] == "0.0.0.0" and seen["details"] == "local" and len(seen["targets"]) == 2
+    assert main(["view", "--demo", "--backend", "scipy"]) == 0
+    assert "no authentication" not in capsys.readouterr().err
+
+
+# --- in a real browser ----------------------------------------------------------------------------------
+def _chromium() -> str | None:
+    for name in (os.environ.get("WARPWAVE_CHROMIUM"), "chromium-headless-shell", "chromium"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    for path in ("/usr/lib/chromium/chromium-headless-shell", "/usr/lib/chromium/chromium"):
+        if os.access(path, os.X_OK):
+            return path
+    return None
+
+
+def _browser_or_skip():
+    """(sync_playwright, executable): on CI (CI=true) a missing browser fails instead of skipping."""
+    on_ci = os.environ.get("CI", "").lower() == "true"
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError as e:
+        msg = f"playwright is not installed ({e}); pip install -e '.[test]'"
+        pytest.fail(msg) if on_ci else pytest.skip(msg)
+    exe = _chromium()
+    if exe is None:
+        msg = ("no chromium found (apt-get install chromium-headless-shell, as .ci/run does, or set "
+               "WARPWAVE_CHROMIUM)")
+        pytest.fail(msg) if on_ci else pytest.skip(msg)
+    return sync_playwright, exe
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _project(viewer, k: int, points: np.ndarray) -> np.ndarray:
+    """(N, 3) model points of panel k -> (N, 2) pixel coordinates in the page (the viewer's initial
+    camera: perspective, vertical field of view ``fov``, looking down -z)."""
+    c = viewer.camera
+    world = viewer.panel_unit * (points - viewer.panel_centres[k]) + np.array([viewer.panel_x[k], 0.0, 0.0])
+    rel = world - np.asarray(c["position"])
+    w, h = VIEWPORT
+    t = np.tan(c["fov"] / 2)
+    ndc_x = rel[:, 0] / (-rel[:, 2] * t * (w / h))
+    ndc_y = rel[:, 1] / (-rel[:, 2] * t)
+    return np.stack([(ndc_x + 1) / 2 * w, (1 - ndc_y) / 2 * h], axis=1)
+
+
+def _box(viewer, k, points, pad=4):
+    xy = _project(viewer, k, points)
+    x0, y0 = np.floor(xy.min(axis=0)).astype(int) - pad
+    x1, y1 = np.ceil(xy.max(axis=0)).astype(int) + pad
+    return slice(max(y0, 0), y1), slice(max(x0, 0), x1)
+
+
+def _shot(page, name: str) -> np.ndarray:
+    """The page as (H, W, 3) int16; also saved as ``name``.png under $WARPWAVE_VIEW_SHOTS when set."""
+    from PIL import Image
+
+    png = page.screenshot(timeout=60_000)
+    if os.environ.get("WARPWAVE_VIEW_SHOTS"):
+        with open(os.path.join(os.environ["WARPWAVE_VIEW_SHOTS"], f"{name}.png"), "wb") as fh:
+            fh.write(png)
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(np.int16)
+
+
+_T0 = [time.monotonic()]
+
+
+def _step(what: str) -> None:
+    """With $WARPWAVE_VIEW_SHOTS set, print the seconds each step of the browser test took."""
+    if os.environ.get("WARPWAVE_VIEW_SHOTS"):
+        now = time.monotonic()
+        print(f"{now - _T0[0]:6.2f} s  {what}")
+        _T0[0] = now
+
+
+def _wait(cond, timeout=30.0, what="condition"):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _changed(a, b, box, threshold=24):
+    """Fraction of pixels of ``box`` whose colour changed by more than ``threshold`` (of 255)."""
+    return float((np.abs(a[box] - b[box]).max(axis=2) > threshold).mean())
+
+
+def _changed_count(a, b, box, threshold=24) -> int:
+    return int((np.abs(a[box] - b[box]).max(axis=2) > threshold).sum())
+
+
+def _select(page, current: str, option: str) -> None:
+    """Pick ``option`` in the viser dropdown now showing ``current``."""
+    page.locator(f'input[role="combobox"][value="{current}"]').click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, rolled):
+    sync_playwright, exe = _browser_or_skip()
+    _T0[0] = time.monotonic()
+    neutral, faces = ict["neutral"], ict["faces"]
+    jaw = np.linalg.norm(ict["jawOpen"] - neutral, axis=1)
+    mouth = jaw > 0.3 * jaw.max()              # the vertices that jaw open moves most
+    panels = [neutral, demo_targets[0].neutral, rolled]
+    viewer = view(neutral, faces, jaw_ramp, panels[1:], target_names=["exaggerated", "rolled"],
+                  remesh=ict_remesh3, port=_free_port(), max_fps=8.0)
+    outside = []
+    try:
+        assert viewer.url.startswith("http://127.0.0.1:")
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=exe, args=BROWSER_ARGS)
+            page = browser.new_page(viewport={"width": VIEWPORT[0], "height": VIEWPORT[1]})
+
+            def route(r):
+                if r.request.url.startswith(viewer.url) or r.request.url.startswith(("data:", "blob:")):
+                    return r.continue_()
+                outside.append(r.request.url)
+                return r.abort()
+
+            page.route("**/*", route)
+            _step("viewer and browser started")
+            page.goto(viewer.url)
+            page.get_by_role("button", name="Pause").wait_for(timeout=20_000)
+            _wait(lambda: re.search(r"([1-9]\d*\.\d) fps", page.inner_text("body")) is not None, 20,
+                  "a non-zero fps on the page")
+            text = page.inner_text("body")
+            _step("page connected, fps shown")
+            assert re.search(r"\d+\.\d\d ms retarget/frame", text), text
+
+            # 1. faces are drawn: every panel's box is mostly shaded face, not background (the meshes
+            # may arrive a moment after the page: a few tries)
+            face_boxes = [_box(viewer, k, n) for k, n in enumerate(panels)]
+            mouth_boxes = [_box(viewer, k, n[mouth]) for k, n in enumerate(panels)]
+
+            def drawn(img):
+                return [float((img[box].min(axis=2) < 235).mean()) for box in face_boxes]
+
+            for _ in range(10):
+                a = _shot(page, "drawn")
+                if min(drawn(a)) > 0.3:
+                    break
+                time.sleep(0.5)
+            for k, box in enumerate(face_boxes):
+                assert drawn(a)[k] > 0.3, f"panel {k} looks blank ({drawn(a)[k]:.0%} of its box drawn)"
+                assert a[box].std() > 10, f"panel {k} is flat"
+
+            _step("faces drawn")
+            # 2. the frame advances while playing: the mouth region differs between two screenshots
+            f0 = viewer.stats()["time"]
+            _wait(lambda: (viewer.stats()["time"] - f0) % RAMP_FRAMES > 8, 20, "the frame to advance")
+            b = _shot(page, "playing")
+            for k, box in enumerate(mouth_boxes):
+                assert _changed(a, b, box) > 0.02, f"panel {k}: the mouth did not move while playing"
+
+            _step("frame advanced")
+            # 3. switching details mode (paused, mouth open) changes the rolled target, not the source
+            page.get_by_role("button", name="Pause").click()
+            page.get_by_role("button", name="Play").wait_for(timeout=10_000)
+            frame_box = page.locator('input[inputmode="decimal"]').first     # the frame slider's number
+            frame_box.fill(str(RAMP_FRAMES - 10))
+            frame_box.press("Enter")
+            _wait(lambda: viewer.stats()["frame"] == RAMP_FRAMES - 10, 10, "the frame typed on the page")
+            drawn_before = viewer.stats()["frames_drawn"]
+            time.sleep(0.5)
+            c = _shot(page, "global")
+            _select(page, "global", "local")
+            _wait(lambda: viewer.stats()["options"].details == "local" and not viewer.stats()["planning"], 30,
+                  "the local-details plan")
+            _wait(lambda: viewer.stats()["frames_drawn"] > drawn_before, 10, "a redraw with the new plan")
+            time.sleep(0.5)
+            d = _shot(page, "local")
+            # (a few millimetres at the lips, 1-3 pixels here: dozens of pixels change around the rolled
+            # mouth; the source is drawn from the same geometry, so its pixels stay as they were)
+            moved = _changed_count(c, d, mouth_boxes[2], threshold=8)
+            still = _changed_count(c, d, face_boxes[0], threshold=8)
+            assert moved >= 40, f"the rolled target did not change with details mode ({moved} pixels)"
+            assert still <= 5, f"the source changed with the target's options ({still} pixels)"
+
+            _step("details switched")
+            # 4. the error overlay colours the targets (saturated pixels), not the source
+            def saturated(img, box):
+                r = img[box]
+                return float(((r.max(axis=2) - r.min(axis=2)) > 90).mean())
+
+            _select(page, "off", "delta transfer")
+            _wait(lambda: viewer.stats()["max_error"][1] is not None, 10, "the error overlay")
+            time.sleep(0.5)
+            e = _shot(page, "error")
+            assert saturated(e, face_boxes[2]) > saturated(d, face_boxes[2]) + 0.05
+            assert abs(saturated(e, face_boxes[0]) - saturated(d, face_boxes[0])) < 0.01
+            _step("error overlay")
+            browser.close()
+    finally:
+        viewer.stop()
+    assert outside == [], f"the page requested outside resources: {outside[:5]}"
