@@ -224,7 +224,9 @@ def _shot(page, name: str) -> np.ndarray:
     """The page as (H, W, 3) int16; also saved as ``name``.png under $WARPWAVE_VIEW_SHOTS when set."""
     from PIL import Image
 
+    t = time.monotonic()
     png = page.screenshot(timeout=60_000)
+    _step(f"  screenshot {name} ({time.monotonic() - t:.1f} s)")
     if os.environ.get("WARPWAVE_VIEW_SHOTS"):
         with open(os.path.join(os.environ["WARPWAVE_VIEW_SHOTS"], f"{name}.png"), "wb") as fh:
             fh.write(png)
@@ -274,7 +276,7 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
     mouth = jaw > 0.3 * jaw.max()              # the vertices that jaw open moves most
     panels = [neutral, demo_targets[0].neutral, rolled]
     viewer = view(neutral, faces, jaw_ramp, panels[1:], target_names=["exaggerated", "rolled"],
-                  remesh=ict_remesh3, port=_free_port(), max_fps=8.0)
+                  remesh=ict_remesh3, port=_free_port(), max_fps=24.0)
     outside = []
     try:
         assert viewer.url.startswith("http://127.0.0.1:")
@@ -290,12 +292,16 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
 
             page.route("**/*", route)
             _step("viewer and browser started")
-            page.goto(viewer.url)
+            # fixedDpr: viser's adaptive resolution re-sizes the canvas every few frames when the frame
+            # rate is low, which under software WebGL cost 90% of the page's time (measured by profiling)
+            page.goto(viewer.url + "/?fixedDpr=1")
             page.get_by_role("button", name="Pause").wait_for(timeout=20_000)
             _wait(lambda: re.search(r"([1-9]\d*\.\d) fps", page.inner_text("body")) is not None, 20,
                   "a non-zero fps on the page")
             text = page.inner_text("body")
             _step("page connected, fps shown")
+            for close in page.locator(".mantine-Notification-closeButton").all():
+                close.click()      # the "software WebGL" notice: it would cover the source's forehead
             assert re.search(r"\d+\.\d\d ms retarget/frame", text), text
 
             # 1. faces are drawn: every panel's box is mostly shaded face, not background (the meshes

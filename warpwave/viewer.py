@@ -362,6 +362,14 @@ class Viewer:
         p = self.player
         sc = self.server.scene
         sc.set_up_direction("+y")
+        # Plain lights, no shadow passes, no environment map: under software WebGL (a browser without a
+        # GPU, e.g. on a remote machine) the environment lighting cut the frames the page could draw by
+        # 8x (1.7 -> 0.2 frames/s at 1280x560 on a loaded 2-core machine, bench/viewer.py's setup).
+        sc.configure_default_lights(enabled=False, cast_shadow=False)
+        sc.configure_environment_map(hdri=None)
+        sc.add_light_hemisphere("/light/sky", sky_color=(255, 255, 255), ground_color=(120, 110, 100),
+                                intensity=1.6)
+        sc.add_light_directional("/light/key", intensity=1.8, position=(0.3, 0.6, 1.0))
         lo, hi = p.source_neutral.min(axis=0), p.source_neutral.max(axis=0)
         unit = 1.0 / max(float(hi[1] - lo[1]), 1e-12)
         neutrals = [p.source_neutral] + [t.neutral for t in p.targets]
