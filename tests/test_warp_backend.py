@@ -29,21 +29,6 @@ import stage_errors
 EPS32 = float(np.finfo(np.float32).eps)
 REL = 1e-5
 
-wp.init()
-_CUDA = wp.get_cuda_device_count()
-DEVICES = ["cpu"] + [pytest.param(f"cuda:{i}") for i in range(_CUDA)] + (
-    [] if _CUDA else [pytest.param("cuda", marks=pytest.mark.skip(reason="no CUDA device"))])
-
-
-_CURRENT = {"device": "cpu"}        # the device of the running test, for the error table
-
-
-@pytest.fixture(params=DEVICES)
-def device(request):
-    _CURRENT["device"] = request.param
-    return request.param
-
-
 # -------------------------------------------------------------------------------------------------
 # float64 oracle
 
@@ -174,7 +159,7 @@ def tol(disp, *neutrals):
 def assert_close(got, ref, bound, what):
     """Assert and record (stage_errors.py) the worst error of one stage; " level j" is folded into the
     stage so the table has one row per kernel and device."""
-    stage_errors.check(got, ref, bound, re.sub(r" level \d+$", "", what), _CURRENT["device"])
+    stage_errors.check(got, ref, bound, re.sub(r" level \d+$", "", what))
 
 
 # -------------------------------------------------------------------------------------------------
@@ -389,7 +374,7 @@ def test_retargeter_warp_backend_on_the_real_face(ict, ict_remesh3, device, deta
     expressions onto the 2.5x identity000 face: warp (float32) against scipy (float64), batch and preview."""
     from warpwave import Retargeter
     rm, v = ict_remesh3, ict["neutral"]
-    target = rm.sample(v + 2.5 * (ict["identity000"] - v))[0]
+    target = rm.sample(v + 2.5 * (ict["identity000"] - v))
     frames = rm.sample(np.stack([ict[e] for e in ("smile", "frown", "blink", "jawOpen", "browInnerUp_L", "neutral")]))
     ref_rt = Retargeter(rm.hierarchy, rm.vertices, target, details=details)
     ref = ref_rt.retarget(frames)

@@ -7,12 +7,13 @@ What :func:`run_demo` does, stage by stage (each stage is timed in the report):
             expressions with smooth, overlapping weight curves (:func:`expression_weights`);
 2. remesh   the neutral once to a semi-regular mesh (every ICT shape shares the topology, so one
             remesh serves source and targets);
-3. precompute one :class:`~warpwave.Retargeter` per target (frames, scale, wavelet filters);
-4. retarget the sampled source frames on the semi-regular mesh;
-5. map back to the original topology, ``to_original(out, neutral=target_neutral)``;
-6. write    ``source.pc2`` and ``<target>.pc2`` point caches with ``<name>_neutral.obj`` meshes (and
+3. precompute one pipeline per target, ``rm.retargeter(target_neutral, ...)`` (frames, scale, wavelet
+            filters, the residual level: :class:`~warpwave.pipeline.FaceRetargeter`);
+4. retarget the source frames, original topology in and out (sampled onto the semi-regular mesh,
+            retargeted there, mapped back, plus the residual level the semi-regular mesh cannot hold);
+5. write    ``source.pc2`` and ``<target>.pc2`` point caches with ``<name>_neutral.obj`` meshes (and
             ``.usd`` when usd-core is installed);
-7. sheet    ``sheet.png`` (rows: the frames where each expression peaks; columns: source | targets);
+6. sheet    ``sheet.png`` (rows: the frames where each expression peaks; columns: source | targets);
             then ``report.json`` / ``report.md``.
 
 Targets: ``exaggerated`` = neutral + 2.5 (identity000 - neutral); ``rotated`` = 0.85 R_y(25 deg)
@@ -42,6 +43,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+
+from .checks import check_int
 
 __all__ = ["EXPRESSIONS", "expression_weights", "source_animation", "rotation_y", "make_targets",
            "linear_transfer_error", "run_demo", "DEFAULT_FRAMES"]
@@ -186,6 +189,36 @@ def linear_transfer_error(out: np.ndarray, reference: np.ndarray, target_neutral
     }
 
 
+# Where each hole's gap is read: the lids at the blink peak, the lips at the jaw-open peak.
+_CONTACT_FRAMES = {"eye_left": "blink", "eye_right": "blink", "mouth": "jaw open"}
+
+
+def contact_report(out: np.ndarray, reference: np.ndarray, target_neutral: np.ndarray, faces: np.ndarray,
+                   key_frames: dict[str, int]) -> dict:
+    """Lid and lip gaps (:func:`warpwave.contacts.contour_gap`, cm) of retargeted frames at the key frame
+    where each closes or opens (:data:`_CONTACT_FRAMES`), beside the reference's and the neutral's.
+
+    out, reference : (F, V, 3); target_neutral : (V, 3); faces : (T, 3). Returns ``{hole: {"frame",
+    "gap", "reference", "neutral", "excess"}}``, ``excess = (gap - reference) / reference``."""
+    from .contacts import contour_gap, face_holes
+
+    report = {}
+    for hole, (a, b) in face_holes(target_neutral, faces).items():
+        key = _CONTACT_FRAMES.get(hole)
+        if key not in key_frames:
+            continue
+        f = key_frames[key]
+        gap, ref = contour_gap(out[f], a, b), contour_gap(reference[f], a, b)
+        report[hole] = {"frame": int(f), "gap": gap, "reference": ref, "neutral": contour_gap(target_neutral, a, b),
+                        "excess": (gap - ref) / ref if ref > 0 else float("inf")}
+    return report
+
+
+def _deformation_transfer(neutral, target_neutral, faces, frames):
+    from .baselines import DeformationTransfer
+    return DeformationTransfer(neutral, target_neutral, faces).transfer(frames)
+
+
 def _usd_available() -> bool:
     try:
         import pxr  # noqa: F401
@@ -275,7 +308,7 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
     """Build the demo into ``out_dir`` (created if missing) and return its report (a dict, also
     written as ``report.json``).
 
-    backend, device : passed to :class:`~warpwave.Retargeter` ("scipy" float64 reference on the CPU, or
+    backend, device : passed to :meth:`warpwave.Remesh.retargeter` ("scipy" float64 reference on the CPU, or
         "warp" on device "cpu" / "cuda").
     progress : ``progress(stage, done, total)``; called with ``(stage, 0, 1)`` and ``(stage, 1, 1)``
         around each stage, and per retargeted chunk with ``(label, frames_done, num_frames)``, where
@@ -285,14 +318,12 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
     from .remesher import remesh
     from .io import write_animation, write_mesh
     from .render import contact_sheet
-    from .retarget import Retargeter
 
     num_frames = int(num_frames)
     if num_frames < 2:
         raise ValueError(f"the demo needs at least 2 frames, got {num_frames}")
-    if isinstance(chunk_frames, bool) or not isinstance(chunk_frames, (int, np.integer)) or chunk_frames < 1:
-        # range(0, F, step < 1) would skip the retarget loop and leave the outputs uninitialised
-        raise ValueError(f"chunk_frames must be an integer >= 1, got {chunk_frames!r}")
+    # range(0, F, step < 1) would skip the retarget loop and leave the outputs uninitialised
+    chunk_frames = check_int("chunk_frames", chunk_frames, 1)
     out_dir = os.fspath(out_dir)
     usd = _usd_available()
     os.makedirs(out_dir, exist_ok=True)
@@ -310,29 +341,25 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
 
     rm = st.run("remesh", remesh, neutral, faces, levels=levels, base_faces=base_faces)
     h = rm.hierarchy
-    src_sr = st.run("sample", rm.sample, src)                      # (F, Vn, 3)
-    src_neutral_sr = st.run("sample", rm.sample, neutral)[0]       # (Vn, 3)
     delta = src - neutral[None]
 
     results, outputs = {}, {}
     for tgt in targets:
-        tgt_sr = st.run("sample", rm.sample, tgt.neutral)[0]
         reference = tgt.neutral[None] + delta @ tgt.linear.T
         runs = {}
         for frames_mode, details in tgt.runs:
-            rt = st.run("precompute", Retargeter, h, src_neutral_sr, tgt_sr, frames=frames_mode,
-                        details=details, backend=backend, device=device)
+            rt = st.run("precompute", rm.retargeter, tgt.neutral, frames=frames_mode, details=details,
+                        backend=backend, device=device)
             run = f"{frames_mode}/{details}"
             label = f"retarget {tgt.name} ({run} frames/details)"
-            out_sr = np.empty_like(src_sr)
+            out = np.empty((num_frames, rt.num_target_vertices, 3))
             t = time.perf_counter()
             for a in range(0, num_frames, chunk_frames):
                 b = min(a + chunk_frames, num_frames)
-                out_sr[a:b] = np.asarray(rt.retarget(src_sr[a:b]))
+                out[a:b] = np.asarray(rt.retarget(src[a:b]))
                 st.progress(label, b, num_frames)
             dt = time.perf_counter() - t
             st.add("retarget", dt)
-            out = st.run("map back", rm.to_original, out_sr, neutral=tgt.neutral)
             runs[run] = {
                 "frames": frames_mode,
                 "details": details,
@@ -343,7 +370,13 @@ def run_demo(out_dir, *, num_frames: int = DEFAULT_FRAMES, levels: int = 3, base
             }
             if (frames_mode, details) == tgt.runs[0]:
                 outputs[tgt.name] = out
-        results[tgt.name] = {"description": tgt.description, "written": "/".join(tgt.runs[0]), "runs": runs}
+                runs[run]["contacts"] = st.run("contacts", contact_report, out, reference, tgt.neutral, faces,
+                                               key_frames)
+        dt_out = st.run("deformation transfer", _deformation_transfer, neutral, tgt.neutral, faces, src)
+        baseline = {"errors": linear_transfer_error(dt_out, reference, tgt.neutral, key_frames),
+                    "contacts": contact_report(dt_out, reference, tgt.neutral, faces, key_frames)}
+        results[tgt.name] = {"description": tgt.description, "written": "/".join(tgt.runs[0]), "runs": runs,
+                             "deformation_transfer": baseline}
 
     def j(name: str) -> str:
         return os.path.join(out_dir, name)
@@ -423,6 +456,23 @@ def report_markdown(report: dict) -> str:
             e = r["errors"]
             lines.append(f"| {name} | {details} | {r['scale']:.4f} | {e['rel_mean']:.4f} | {e['rel_max']:.4f} | "
                          f"{e['abs_max_cm']:.4f} | {r['frames_per_second']:.1f} |")
+    lines += ["", "Deformation transfer (Sumner & Popovic, the baseline) on the same frames:", "",
+              "| target | mean (all frames) | max (all frames) | max abs (cm) |", "|---|---:|---:|---:|"]
+    for name, t in report["targets"].items():
+        e = t["deformation_transfer"]["errors"]
+        lines.append(f"| {name} | {e['rel_mean']:.4f} | {e['rel_max']:.4f} | {e['abs_max_cm']:.4f} |")
+    lines += ["", "Lid and lip gaps (median distance between the two sides of each hole, cm; lids at the blink "
+              "peak, lips at the jaw-open peak), written runs and deformation transfer against the reference:", "",
+              "| target | hole | frame | neutral | reference | warpwave | vs ref | DT | vs ref |",
+              "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, t in report["targets"].items():
+        ours = t["runs"][t["written"]].get("contacts", {})
+        theirs = t["deformation_transfer"]["contacts"]
+        for hole, c in ours.items():
+            d = theirs.get(hole, {})
+            lines.append(f"| {name} | {hole} | {c['frame']} | {c['neutral']:.3f} | {c['reference']:.3f} | "
+                         f"{c['gap']:.3f} | {100 * c['excess']:+.1f}% | {d.get('gap', float('nan')):.3f} | "
+                         f"{100 * d.get('excess', float('nan')):+.1f}% |")
     lines += ["", "Per key frame (written runs):", "",
               "| target | expression | frame | mean | max |", "|---|---|---:|---:|---:|"]
     for name, t in report["targets"].items():

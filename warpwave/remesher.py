@@ -10,7 +10,7 @@ sparse linear maps between the original topology (V_orig vertices) and the fine 
   barycentric location of each original vertex in the fine mesh, so displacements from the neutral
   are mapped and the neutral itself comes back exactly.
 
-Method (DESIGN.md §9): inner holes filled virtually by a zipper strip, the disk flattened by
+Method (docs/design.md §9): inner holes filled virtually by a zipper strip, the disk flattened by
 mean-value Tutte and SLIM with the rim on a circle, a quality constrained base triangulation of the
 parameter domain (Triangle) sized to even 3D area, subdivided in the parameter domain (boundary
 midpoints by arc length, the shift spread inward), and every parameter point mapped to the surface.
@@ -18,8 +18,24 @@ Base faces that break the Hausdorff target, or hold a fine face flipped against 
 triangle under it, spanning a hole or with an angle under 2 degrees, are refined and the base
 rebuilt (a few rounds); so are, while the base stays under a face cap, base faces holding an
 original vertex whose position round trip ``|T S x - x|`` exceeds half a median edge (the lip
-corners, where expressions move most). Everything is deterministic: the same input gives the same
-base mesh and maps.
+corners, where expressions move most). Refinement is bounded: the base never grows past
+``max_base_faces`` (4 x the target) and a fine level over ``max_fine_vertices`` is refused with a
+ValueError before it is built.
+
+Deterministic, and not at the mercy of float noise: the same input gives the same base mesh and maps,
+and so does the same face written with 6 decimals and read back, or moved by a random 1e-7 of its
+diagonal (tests/test_remesh_robust.py). Ties in the hole fill are taken within a tolerance (a
+symmetric face has exact ties), Triangle's input points are snapped to a grid of 2^-11 of the domain
+and its faces put in a canonical order. A base decision changes only where noise carries one of those
+values across a grid line or tolerance, with a probability of about noise / grid per value.
+
+Honest: ``Remesh.quality.ok`` says whether the result meets every requirement (no flipped fine face,
+none spanning a hole, no angle under 2 degrees, Hausdorff under the target, every boundary loop kept,
+refinement not stopped by a bound with criteria failing), ``quality.reasons`` says which fail, and
+``remesh`` warns (:class:`RemeshQualityWarning`) when it is not ok. Where the zipper fill of a hole
+would fold the flattening (it repeats a mesh edge), a fan around a virtual centre is used for that hole
+and ``quality.notes`` says so; the "may not be a disk with holes" error is left for a map that folds
+with fans everywhere.
 
 Needs the ``remesh`` extra: libigl (SLIM, distance queries) and ``triangle``.
 
@@ -30,6 +46,7 @@ and degenerate faces raise ValueError.
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 import scipy.sparse as sp
@@ -41,19 +58,27 @@ from .remeshing.arcs import LoopArcs
 from .remeshing.base import BaseBuilder, BaseMesh, sample_boundary
 from .remeshing.checks import check_mesh
 from .remeshing.fine import fine_parameter_points, inverse_map, surface_map
-from .remeshing.flatten import hole_corners, loop_lengths, parameterize, signed_areas, zipper_fill
+from .remeshing.flatten import flatten, hole_corners, loop_lengths, signed_areas
 from .remeshing.locate import locate
 
-__all__ = ["remesh", "Remesh", "RemeshQuality"]
+__all__ = ["remesh", "Remesh", "RemeshQuality", "RemeshQualityWarning", "semi_regular_remesh", "fine_vertex_count"]
 
 RemeshQuality = q.RemeshQuality
 
 FIT_TARGET = 0.5                  # median edges, see _bad_base_faces
 FACE_CAP = 1.5                    # the fit criterion stops refining at FACE_CAP * base_faces
-# The ICT face meets Hausdorff 0.5% with 150-300 base faces (DESIGN.md §9); start low in that range so
+# The ICT face meets Hausdorff 0.5% with 150-300 base faces (docs/design.md §9); start low in that range so
 # that refinement rounds have room to add faces and the result stays in it.
 DEFAULT_BASE_FACES = 180
 DEFAULT_FACE_CAP = 300
+BASE_FACE_BOUND = 4               # refinement never grows the base past 4 * base_faces (max_base_faces)
+# ~2 kB of peak memory per fine face were measured (ICT crop, 5 levels: 191,488 faces, 540 MB RSS), so
+# 500k fine vertices (~1M faces) is about 2 GB; ICT at 6 levels (~390k vertices) stays under it.
+DEFAULT_MAX_FINE_VERTICES = 500_000
+
+
+class RemeshQualityWarning(UserWarning):
+    """A remesh was returned whose quality is not ok (``Remesh.quality.reasons`` says why)."""
 
 
 class Remesh:
@@ -71,9 +96,10 @@ class Remesh:
     face_under : (Ff,) int64 original face under each finest face's parameter centroid (the triangle
         it maps into; an index >= the original face count means a hole fill).
     quality : RemeshQuality.
+    faces : (F_orig, 3) int32 faces of the original topology (None if not known).
     """
 
-    def __init__(self, hierarchy, vertices, params, S, T, neutral, base, face_under, quality):
+    def __init__(self, hierarchy, vertices, params, S, T, neutral, base, face_under, quality, faces=None):
         self.hierarchy = hierarchy
         self.vertices = vertices
         self.params = params
@@ -83,6 +109,7 @@ class Remesh:
         self.base = base
         self.face_under = face_under
         self.quality = quality
+        self.faces = None if faces is None else np.asarray(faces, dtype=np.int32)
 
     @property
     def num_original(self) -> int:
@@ -93,12 +120,15 @@ class Remesh:
         return int(self.S.shape[0])
 
     def sample(self, frames) -> np.ndarray:
-        """Frames of the original topology, (V_orig, 3) or (F, V_orig, 3) -> (F, Vn, 3) float64."""
+        """Frames of the original topology, (V_orig, 3) or (F, V_orig, 3) -> (Vn, 3) / (F, Vn, 3)
+        float64 (the rank of the input is kept)."""
         x = validate_vertices(frames, self.num_original, name="frames")
-        return _apply(self.S, x)
+        out = _apply(self.S, x)
+        return out[0] if x.ndim == 2 else out
 
     def to_original(self, frames, neutral=None) -> np.ndarray:
-        """Fine frames (Vn, 3) or (F, Vn, 3) -> (F, V_orig, 3): ``neutral + T @ (frames - S @ neutral)``.
+        """Fine frames (Vn, 3) or (F, Vn, 3) -> (V_orig, 3) / (F, V_orig, 3) (rank kept):
+        ``neutral + T @ (frames - S @ neutral)``.
 
         neutral: (V_orig, 3) of the original topology; defaults to the mesh the remesh was built from.
         """
@@ -106,7 +136,8 @@ class Remesh:
         n = self.neutral if neutral is None else validate_vertices(neutral, self.num_original, name="neutral",
                                                                    batch=False)
         d = (x.reshape(-1, self.num_fine, 3) if x.ndim == 2 else x) - (self.S @ n)[None]
-        return n[None] + _apply(self.T, d)
+        out = n[None] + _apply(self.T, d)
+        return out[0] if x.ndim == 2 else out
 
     def round_trip_errors(self, frames, neutral=None) -> np.ndarray:
         """(F, V_orig) per-vertex distance ``|to_original(sample(x)) - x|`` of original-topology frames."""
@@ -127,7 +158,7 @@ class Remesh:
         """
         x = validate_vertices(frame, self.num_original, name="frame", batch=False)
         ff = self.hierarchy.faces(self.hierarchy.levels)
-        xf = self.sample(x)[0]
+        xf = self.sample(x)
         flipped = q.flipped_normal_faces(xf, ff, x, np.asarray(faces), self.face_under)
         return {"flipped_normals": int(flipped.size), "min_angle_deg": float(q.face_min_angles(xf, ff).min())}
 
@@ -139,7 +170,7 @@ class Remesh:
         return FaceRetargeter.build(self, target_vertices, target_faces, landmarks, **options)
 
     def transfer(self, vertices, faces, landmarks=None, **options) -> "Remesh":
-        """This remesh's connectivity put on another face of any topology (DESIGN.md §11).
+        """This remesh's connectivity put on another face of any topology (docs/design.md §11).
 
         See :func:`warpwave.correspondence.transfer`."""
         from .correspondence import transfer
@@ -148,6 +179,18 @@ class Remesh:
     def __repr__(self) -> str:
         return (f"Remesh(levels={self.hierarchy.levels}, base_faces={self.hierarchy.faces(0).shape[0]}, "
                 f"fine_vertices={self.num_fine}, original_vertices={self.num_original})")
+
+
+def semi_regular_remesh(hierarchy: Hierarchy, vertices) -> Remesh:
+    """A mesh that already has subdivision connectivity in warpwave's vertex order (e.g. recognised by
+    :meth:`Hierarchy.from_finest`) as its own :class:`Remesh`: identity maps, so ``sample`` and
+    ``to_original`` return the frames as they are and the residual level is zero.
+
+    vertices : (Vn, 3) float, the finest-level positions. No parameterisation, base or quality."""
+    v = validate_vertices(vertices, hierarchy.num_vertices(), name="vertices", batch=False)
+    eye = sp.identity(v.shape[0], format="csr")
+    ff = hierarchy.faces(hierarchy.levels)
+    return Remesh(hierarchy, v, None, eye, eye, v, None, np.arange(ff.shape[0], dtype=np.int64), None, faces=ff)
 
 
 def _apply(m: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
@@ -164,7 +207,8 @@ def _apply(m: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
 
 
 def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
-           hausdorff_target: float = 0.004, max_refinements: int = 6) -> Remesh:
+           hausdorff_target: float = 0.004, max_refinements: int = 6, max_base_faces: int | None = None,
+           max_fine_vertices: int = DEFAULT_MAX_FINE_VERTICES) -> Remesh:
     """Remesh an open manifold triangle mesh (a disk with holes) to subdivision connectivity.
 
     Parameters
@@ -178,32 +222,52 @@ def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
         angle under 2 degrees), at most ``max_refinements`` rounds. Base faces where an original
         vertex's position round trip exceeds half a median edge are refined too, while the base
         stays under 1.5 * base_faces (300 by default).
+    max_base_faces : refinement never grows the base past this many faces (default
+        ``4 * base_faces``, 720 for the default target); where it would, refinement stops and the
+        quality says so (not ok if the criteria still fail).
+    max_fine_vertices : bound on the finest level's vertex count (its memory: about 2 kB per fine
+        face were measured). A first base that already exceeds it at ``levels`` raises ValueError
+        before the fine level is built; refinement stops short of it (as for ``max_base_faces``).
 
-    Returns a :class:`Remesh`; ValueError on unsupported input (see the module docstring).
+    Returns a :class:`Remesh` whose ``quality.ok`` says whether every requirement holds (and
+    ``quality.reasons`` why not); when it is not ok, a :class:`RemeshQualityWarning` is issued with the
+    reasons. ValueError on unsupported input (see the module docstring) or a bound exceeded.
     """
     t0 = (time.perf_counter(), time.process_time())
     if not (np.isfinite(hausdorff_target) and hausdorff_target > 0):
         raise ValueError(f"hausdorff_target must be a positive fraction of the diagonal, got {hausdorff_target!r}")
-    if isinstance(max_refinements, bool) or not isinstance(max_refinements, (int, np.integer)) or max_refinements < 0:
-        raise ValueError(f"max_refinements must be an integer >= 0, got {max_refinements!r}")
-    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or levels < 1:
-        raise ValueError(f"levels must be an integer >= 1, got {levels!r}")
+    _check_count("max_refinements", max_refinements, 0)
+    _check_count("levels", levels, 1)
     n_target = DEFAULT_BASE_FACES if base_faces is None else int(base_faces)
     if n_target < 2:
         raise ValueError(f"base_faces must be >= 2, got {base_faces!r}")
+    face_bound = BASE_FACE_BOUND * n_target if max_base_faces is None else max_base_faces
+    _check_count("max_base_faces", face_bound, 2)
+    _check_count("max_fine_vertices", max_fine_vertices, 3)
+    if n_target > face_bound:
+        raise ValueError(f"base_faces={n_target} exceeds max_base_faces={face_bound}; raise max_base_faces or "
+                         "lower base_faces")
+    levels = int(levels)
     v, f, topo = check_mesh(vertices, faces)
     ctx = _Context.build(v, f, topo)
     builder = ctx.builder(ctx.area3.sum() / n_target)
     base = _base_near_count(builder, 1.0 / n_target, n_target)
+    nv = fine_vertex_count(base.faces, levels)
+    if nv > max_fine_vertices:
+        raise ValueError(f"levels={levels} on a base of {len(base.faces)} faces gives {nv:,} fine vertices "
+                         f"({len(base.faces) * 4 ** levels:,} faces), over max_fine_vertices={max_fine_vertices:,}; "
+                         "lower levels or base_faces, or raise max_fine_vertices")
     cap = DEFAULT_FACE_CAP if base_faces is None else int(FACE_CAP * n_target)
     rounds = 0
+    stop = "met"
     while True:
-        fine = _fine(ctx, base, int(levels))
-        checks = _assess(ctx, fine, int(levels))
-        if rounds >= max_refinements:
-            break
-        must, fit = _bad_base_faces(ctx, base, checks, int(levels), hausdorff_target)
+        fine = _fine(ctx, base, levels)
+        checks = _assess(ctx, fine, levels)
+        must, fit = _bad_base_faces(ctx, base, checks, levels, hausdorff_target)
         if must.size == 0 and fit.size == 0:
+            break
+        if rounds >= max_refinements:
+            stop = "max_refinements"
             break
         finer = builder.refine(base, np.union1d(must, fit))
         if len(finer.faces) > cap:
@@ -211,11 +275,37 @@ def remesh(vertices, faces, levels: int = 3, base_faces: int | None = None, *,
             if must.size == 0:
                 break
             finer = builder.refine(base, must)
+        if len(finer.faces) > face_bound:
+            stop = "max_base_faces"
+            break
+        if fine_vertex_count(finer.faces, levels) > max_fine_vertices:
+            stop = "max_fine_vertices"
+            break
         base = finer
         rounds += 1
-    quality = _measure(ctx, base, fine, checks, int(levels), rounds, t0)
+    limits = dict(max_refinements=max_refinements, max_base_faces=face_bound, max_fine_vertices=max_fine_vertices)
+    quality = _measure(ctx, base, fine, checks, levels, rounds, t0, hausdorff_target=hausdorff_target,
+                       stop=stop, stop_limit=limits.get(stop, 0), failing=int(must.size))
+    if not quality.ok:
+        warnings.warn(RemeshQualityWarning("remesh is not ok: " + "; ".join(quality.reasons)), stacklevel=2)
     return Remesh(fine["hierarchy"], fine["x"], fine["p"], fine["S"], fine["T"], v, base, fine["centroid_tri"],
-                  quality)
+                  quality, faces=f)
+
+
+def _check_count(name: str, value, lowest: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lowest:
+        raise ValueError(f"{name} must be an integer >= {lowest}, got {value!r}")
+
+
+def fine_vertex_count(base_faces: np.ndarray, levels: int) -> int:
+    """Vertices of the semi-regular mesh ``levels`` refinements above the base (F0, 3): each level adds
+    one vertex per edge (V' = V + E, E' = 2E + 3F, F' = 4F), computed before anything is allocated."""
+    f = np.asarray(base_faces)
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    nv, ne, nf = len(np.unique(f)), len(np.unique(e, axis=0)), len(f)
+    for _ in range(levels):
+        nv, ne, nf = nv + ne, 2 * ne + 3 * nf, 4 * nf
+    return int(nv)
 
 
 class _Context:
@@ -228,9 +318,9 @@ class _Context:
         loops = topo.boundary_loops
         c.outer = int(np.argmax(loop_lengths(v, loops)))
         c.holes = [l for l in range(len(loops)) if l != c.outer]
-        c.fills = [zipper_fill(v, loops[l]) for l in c.holes]
+        c.uv_filled, c.fills, c.fill_kinds = flatten(v, f, loops, c.outer)
         c.filled = np.vstack([f] + c.fills).astype(np.int32)
-        c.uv = parameterize(v, c.filled, loops[c.outer])
+        c.uv = c.uv_filled[:v.shape[0]]           # the real vertices (fans add virtual centres after them)
         c.arcs = LoopArcs.build(v, loops)
         c.area3 = face_areas(v, f)
         c.orig_loop = np.full(v.shape[0], -1, dtype=np.int64)
@@ -256,7 +346,7 @@ class _Context:
                 pieces.append(3)
         samples = sample_boundary(self.arcs, anchors, spacing, pieces)
         # Budget: each face's share of the total 3D area, so the base area target is 1 / base_faces.
-        return BaseBuilder(self.uv, self.f, self.area3 / self.area3.sum(), self.arcs, samples, self.fills,
+        return BaseBuilder(self.uv_filled, self.f, self.area3 / self.area3.sum(), self.arcs, samples, self.fills,
                            self.holes)
 
 
@@ -282,7 +372,7 @@ def _fine(ctx: _Context, base: BaseMesh, levels: int) -> dict:
     S = surface_map(p, loop, s, ctx.uv, ctx.f, ctx.arcs)
     x = S @ ctx.v
     T = inverse_map(p, loop, s, h.faces(levels), ctx.uv, ctx.orig_loop, ctx.arcs)
-    tri, inside = q.centroid_faces(p, h.faces(levels), ctx.uv, ctx.filled)
+    tri, inside = q.centroid_faces(p, h.faces(levels), ctx.uv_filled, ctx.filled)
     return dict(hierarchy=h, p=p, loop=loop, s=s, S=S.tocsr(), T=T.tocsr(), x=x,
                 centroid_tri=tri, centroid_inside=inside)
 
@@ -333,7 +423,7 @@ def _bad_base_faces(ctx: _Context, base: BaseMesh, checks: dict, levels: int, ta
 
 
 def _measure(ctx: _Context, base: BaseMesh, fine: dict, checks: dict, levels: int, rounds: int,
-             t0: tuple) -> RemeshQuality:
+             t0: tuple, *, hausdorff_target: float, stop: str, stop_limit: int, failing: int) -> RemeshQuality:
     h = fine["hierarchy"]
     x = fine["x"]
     n_loops, kept = q.loops_correspond(h.topology(levels), fine["loop"], len(ctx.arcs.loops))
@@ -352,4 +442,5 @@ def _measure(ctx: _Context, base: BaseMesh, fine: dict, checks: dict, levels: in
         hausdorff_orig_to_fine=float(checks["d_orig"].max()), neutral_round_trip=float(np.abs(back - ctx.v).max()),
         fit_p99=float(np.percentile(checks["fit"], 99) / ctx.median_edge), median_edge=ctx.median_edge,
         refinement_rounds=rounds, seconds=time.perf_counter() - t0[0],
-        cpu_seconds=time.process_time() - t0[1])
+        cpu_seconds=time.process_time() - t0[1], hausdorff_target=hausdorff_target, refinement_stop=stop,
+        refinement_limit=stop_limit, base_faces_failing=failing, hole_fills=tuple(ctx.fill_kinds))
