@@ -8,8 +8,9 @@ and, with ``--large``, the same face midpoint-subdivided once (37 280 vertices, 
 it measures, per displayed frame:
 
 * ``source``: the source frame at a fractional time (interpolated between two frames);
-* ``retarget``: one target through the preview path (``sample -> preview -> to_original``), for the
-  Warp backend on its cpu device (the viewer's default here) and the SciPy float64 reference;
+* ``retarget``: one target through the preview path (``Remesh.retargeter(...).preview``: the public
+  pipeline with its residual level and contact band), for the Warp backend on its cpu device (the
+  viewer's default here) and the SciPy float64 reference;
 * ``error``: the per-vertex distance to delta transfer (the error overlay);
 * ``draw``: the viewer's whole draw step (all of the above for every target, the float32 copies and
   queueing the vertex arrays to viser).
@@ -84,12 +85,13 @@ def stage_times(setup: dict, remesh, budget_s: float) -> dict:
     rng = np.random.default_rng(0)
     times = iter(rng.uniform(0, len(setup["source_frames"]), 100_000))
     for backend, device in (("warp", "cpu"), ("scipy", None)):
-        t = time.perf_counter()
         p = LivePlayer(remesh, setup["source_frames"], targets, PlanOptions(), backend=backend, device=device)
+        t = time.perf_counter()            # a re-plan (what switching a mode costs), caches warm
+        p._build(PlanOptions(details="local"))
         plan_s = time.perf_counter() - t
         x = p.source_at(10.5)
         r = p._retargeters[0]
-        row = {"plan_s": plan_s,
+        row = {"replan_s": plan_s,
                "source_ms": 1e3 * measure(lambda: p.source_at(next(times)), budget_s=budget_s)["median_s"],
                "retarget_ms": 1e3 * measure(lambda: r.preview(x), budget_s=budget_s)["median_s"]}
         y = r.preview(x)
@@ -174,9 +176,9 @@ def main(argv=None) -> int:
         report["cases"][name] = case
         print(f"\n{name}: {case['vertices']} vertices ({case['semi_regular_vertices']} semi-regular), "
               f"{case['targets']} targets, remesh {case['remesh_s']:.1f} s")
-        print(f"  {'backend':<10} {'plan s':>7} {'source ms':>10} {'retarget ms':>12} {'error ms':>9}")
+        print(f"  {'backend':<10} {'replan s':>8} {'source ms':>10} {'retarget ms':>12} {'error ms':>9}")
         for backend, r in case["stages"].items():
-            print(f"  {backend:<10} {r['plan_s']:7.2f} {r['source_ms']:10.2f} {r['retarget_ms']:12.2f} "
+            print(f"  {backend:<10} {r['replan_s']:8.2f} {r['source_ms']:10.2f} {r['retarget_ms']:12.2f} "
                   f"{r['error_ms']:9.2f}")
         lv = case["live"]
         print(f"  draw step {lv['draw_ms']:.1f} ms/frame (all faces), {lv['bytes_per_frame'] / 1e6:.2f} MB of "

@@ -24,7 +24,8 @@ viser = pytest.importorskip("viser", reason="the 'view' extra (viser) is not ins
 from warpwave.demo import make_targets  # noqa: E402
 from warpwave.viewer import LivePlayer, PlanOptions, ViewTarget, error_colors, view  # noqa: E402
 
-RAMP_FRAMES = 96        # a 4 s jaw-open ramp at 24 fps: the mouth keeps opening between two screenshots
+RAMP_FRAMES = 240       # a 10 s jaw-open ramp at 24 fps (20 s at the test's speed 0.5): the mouth keeps
+                        # opening between two screenshots, however long a software-rendered one takes
 VIEWPORT = (1000, 380)
 BROWSER_ARGS = ["--enable-unsafe-swiftshader", "--use-gl=angle", "--use-angle=swiftshader"]
 
@@ -100,6 +101,19 @@ def test_replan_swaps_when_ready_and_keeps_serving(ict_remesh3, jaw_ramp, demo_t
     after = p.evaluate(80).targets[0]
     # global details keep world axes on a face turned by 25 degrees: local ones turn with it (cm)
     assert np.abs(after - before).max() > 0.05
+
+
+def test_onto_itself_equals_delta_transfer(ict_remesh3, jaw_ramp, ict):
+    """The public pipeline retargets a face onto itself exactly (residual level): the error overlay
+    against delta transfer reads zero (float64: 1e-9 cm), and the Warp float32 path agrees with the
+    SciPy one within float32 rounding of ~20 cm coordinates (2e-4 cm)."""
+    me = [ViewTarget("itself", ict["neutral"])]
+    ref = LivePlayer(ict_remesh3, jaw_ramp, me, backend="scipy")
+    ref.error_mode = "delta transfer"
+    r = ref.evaluate(RAMP_FRAMES - 1.5)
+    assert r.errors[0].max() < 1e-9
+    fast = LivePlayer(ict_remesh3, jaw_ramp, me, backend="warp", device="cpu")
+    assert np.abs(fast.evaluate(RAMP_FRAMES - 1.5).targets[0] - r.targets[0]).max() < 2e-4
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -262,6 +276,13 @@ def _changed_count(a, b, box, threshold=24) -> int:
     return int((np.abs(a[box] - b[box]).max(axis=2) > threshold).sum())
 
 
+def _type_number(page, index: int, value) -> None:
+    """Type ``value`` into the ``index``-th number box of the page (0: frame, 1: speed) and press Enter."""
+    box = page.locator('input[inputmode="decimal"]').nth(index)
+    box.fill(str(value))
+    box.press("Enter")
+
+
 def _select(page, current: str, option: str) -> None:
     """Pick ``option`` in the viser dropdown now showing ``current``."""
     page.locator(f'input[role="combobox"][value="{current}"]').click()
@@ -304,8 +325,13 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
                 close.click()      # the "software WebGL" notice: it would cover the source's forehead
             assert re.search(r"\d+\.\d\d ms retarget/frame", text), text
 
-            # 1. faces are drawn: every panel's box is mostly shaded face, not background (the meshes
-            # may arrive a moment after the page: a few tries)
+            # 1. faces are drawn (paused at frame 10, the mouth nearly closed): every panel's box is
+            # mostly shaded face, not background (the meshes may arrive a moment after the page)
+            page.get_by_role("button", name="Pause").click()
+            page.get_by_role("button", name="Play").wait_for(timeout=10_000)
+            _type_number(page, 0, 10)                   # the frame slider's box
+            _type_number(page, 1, 0.5)                  # the speed slider's box
+            _wait(lambda: viewer.stats()["frame"] == 10 and viewer.stats()["time"] == 10.0, 10, "frame 10")
             face_boxes = [_box(viewer, k, n) for k, n in enumerate(panels)]
             mouth_boxes = [_box(viewer, k, n[mouth]) for k, n in enumerate(panels)]
 
@@ -320,23 +346,23 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
             for k, box in enumerate(face_boxes):
                 assert drawn(a)[k] > 0.3, f"panel {k} looks blank ({drawn(a)[k]:.0%} of its box drawn)"
                 assert a[box].std() > 10, f"panel {k} is flat"
-
             _step("faces drawn")
+
             # 2. the frame advances while playing: the mouth region differs between two screenshots
-            f0 = viewer.stats()["time"]
-            _wait(lambda: (viewer.stats()["time"] - f0) % RAMP_FRAMES > 8, 20, "the frame to advance")
+            page.get_by_role("button", name="Play").click()
+            _wait(lambda: viewer.stats()["frame"] >= 70, 30, "the frame to advance past 70")
             b = _shot(page, "playing")
+            after = viewer.stats()
+            assert after["playing"] and 70 <= after["frame"] < RAMP_FRAMES - 1, after
             for k, box in enumerate(mouth_boxes):
                 assert _changed(a, b, box) > 0.02, f"panel {k}: the mouth did not move while playing"
-
             _step("frame advanced")
+
             # 3. switching details mode (paused, mouth open) changes the rolled target, not the source
             page.get_by_role("button", name="Pause").click()
             page.get_by_role("button", name="Play").wait_for(timeout=10_000)
-            frame_box = page.locator('input[inputmode="decimal"]').first     # the frame slider's number
-            frame_box.fill(str(RAMP_FRAMES - 10))
-            frame_box.press("Enter")
-            _wait(lambda: viewer.stats()["frame"] == RAMP_FRAMES - 10, 10, "the frame typed on the page")
+            _type_number(page, 0, RAMP_FRAMES - 24)
+            _wait(lambda: viewer.stats()["frame"] == RAMP_FRAMES - 24, 10, "the frame typed on the page")
             drawn_before = viewer.stats()["frames_drawn"]
             time.sleep(0.5)
             c = _shot(page, "global")

@@ -93,27 +93,6 @@ class FrameResult:
 
 
 # --- the retargeting engine -------------------------------------------------------------------------
-class _RemeshPreview:
-    """Original-topology frame -> original-topology target frame through a source remesh, one frame
-    at a time: ``to_original(preview(sample(x)))``. A private stand-in for
-    ``Remesh.retargeter(...).preview`` until :mod:`warpwave.pipeline` is on main."""
-
-    def __init__(self, rm, target_neutral: np.ndarray, options: PlanOptions, backend: str, device):
-        from .retarget import Retargeter
-
-        self._rm = rm
-        self._target_neutral = target_neutral
-        self._rt = Retargeter(rm.hierarchy, rm.sample(rm.neutral)[0], rm.sample(target_neutral)[0],
-                              scale=options.scale, frames=options.frames, details=options.details,
-                              backend=backend, device=device)
-        self.scale = self._rt.scale
-
-    def preview(self, frame: np.ndarray) -> np.ndarray:
-        """(V, 3) -> (V, 3) float64."""
-        y = np.asarray(self._rt.preview(self._rm.sample(frame)[0]))
-        return self._rm.to_original(y, neutral=self._target_neutral)[0]
-
-
 class LivePlayer:
     """Source frames in, retargeted target frames out, one (fractional) time at a time.
 
@@ -169,7 +148,11 @@ class LivePlayer:
 
     # -- plans --
     def _build(self, options: PlanOptions) -> list:
-        return [_RemeshPreview(self.remesh, t.neutral, options, self.backend, self.device) for t in self.targets]
+        """One :class:`warpwave.pipeline.FaceRetargeter` per target (the public pipeline: residual level
+        and contact band included)."""
+        return [self.remesh.retargeter(t.neutral, scale=options.scale, frames=options.frames,
+                                       details=options.details, backend=self.backend, device=self.device)
+                for t in self.targets]
 
     @property
     def planning(self) -> bool:
@@ -246,7 +229,7 @@ class LivePlayer:
         x = self.source_at(t)
         retargeters = self._retargeters          # one consistent plan for the whole frame
         t0 = time.perf_counter()
-        outs = [r.preview(x) for r in retargeters]
+        outs = [np.asarray(r.preview(x)) for r in retargeters]
         dt = time.perf_counter() - t0
         errors = [self._error(k, x, y, t) for k, y in enumerate(outs)]
         return FrameResult(float(t) % self.num_frames, x, outs, errors, dt)
