@@ -15,11 +15,12 @@ it measures, per displayed frame:
 * ``draw``: the viewer's whole draw step (all of the above for every target, the float32 copies and
   queueing the vertex arrays to viser).
 
-Then it serves the viewer (``max_fps`` 60), opens it in Debian's headless chromium (SwiftShader WebGL,
-``?fixedDpr=1``) and counts over ``--seconds``: the frames the viewer drew and sent per second
-(``server fps``, the number the page shows) and the browser's animation frames per second (``browser
-fps``, requestAnimationFrame, which the compositor runs once per produced frame). The browser's
-software rasteriser shares the CPU with the viewer here; a user's browser renders on its GPU.
+Then it serves the viewer (``max_fps`` 60) and counts over ``--seconds`` the frames its loop drew and
+sent per second (the number the page shows): first with no browser attached, then with Debian's
+headless chromium (SwiftShader WebGL, ``?fixedDpr=1``) at two window sizes, where it also counts the
+browser's animation frames per second (requestAnimationFrame, which the compositor runs once per
+frame it produces). The browser's software rasteriser shares the two cores with the viewer here; a
+user's browser renders on its GPU.
 
 Prints a table and writes JSON (default ``bench/results/viewer-<host>-<date>.json``).
 """
@@ -42,6 +43,7 @@ import numpy as np  # noqa: E402
 
 from bench.timing import measure  # noqa: E402
 
+VIEWPORTS = ((1280, 560), (480, 210))   # a full window, and a small one (software WebGL cost ~ pixels)
 RAF_JS = """(ms) => new Promise(done => { let n = 0; const t0 = performance.now();
   function tick() { n++; if (performance.now() - t0 < ms) requestAnimationFrame(tick);
                     else done(n * 1000 / (performance.now() - t0)); }
@@ -112,16 +114,18 @@ def live(setup: dict, remesh, seconds: float, browser: bool) -> dict:
     """Serve the viewer (Warp cpu), optionally with headless chromium attached; count frames."""
     from warpwave.viewer import view
 
-    v = view(**setup, remesh=remesh, backend="warp", device="cpu", port=8090, max_fps=60.0)
+    v = view(**setup, remesh=remesh, backend="warp", device="cpu", port=8090, max_fps=60.0, playing=False)
     try:
-        draw = measure(v._draw, budget_s=1.0)          # the loop's own step, while it also runs
+        time.sleep(0.5)                  # paused: the loop is idle, so one thread calls the retargeters
+        draw = measure(v._draw, budget_s=1.0)
+        v.play()
         res = {"draw_ms": 1e3 * draw["median_s"], "bytes_per_frame": int(
             4 * 3 * len(setup["source_neutral"]) * (1 + len(setup["targets"])))}
+        time.sleep(1.0)
+        n0, t0 = v.stats()["frames_drawn"], time.perf_counter()
+        time.sleep(seconds)
+        res["server_fps_no_client"] = (v.stats()["frames_drawn"] - n0) / (time.perf_counter() - t0)
         if not browser:
-            time.sleep(1.0)
-            n0, t0 = v.stats()["frames_drawn"], time.perf_counter()
-            time.sleep(seconds)
-            res["server_fps_no_client"] = (v.stats()["frames_drawn"] - n0) / (time.perf_counter() - t0)
             return res
         exe = _chromium()
         if exe is None:
@@ -132,15 +136,16 @@ def live(setup: dict, remesh, seconds: float, browser: bool) -> dict:
         with sync_playwright() as pw:
             b = pw.chromium.launch(executable_path=exe, args=["--enable-unsafe-swiftshader", "--use-gl=angle",
                                                               "--use-angle=swiftshader"])
-            page = b.new_page(viewport={"width": 1280, "height": 560})
-            page.goto(v.url + "/?fixedDpr=1")
-            page.get_by_role("button", name="Pause").wait_for(timeout=60_000)
-            time.sleep(3.0)                                   # shaders compiled, first frames through
-            n0, t0 = v.stats()["frames_drawn"], time.perf_counter()
-            raf = page.evaluate(RAF_JS, 1000 * seconds)
-            res["server_fps"] = (v.stats()["frames_drawn"] - n0) / (time.perf_counter() - t0)
-            res["browser_raf_fps"] = raf
-            res["page_text"] = page.inner_text("body").split("\n")[1:4]
+            for w, h in VIEWPORTS:
+                page = b.new_page(viewport={"width": w, "height": h})
+                page.goto(v.url + "/?fixedDpr=1")
+                page.get_by_role("button", name="Pause").wait_for(timeout=60_000)
+                time.sleep(3.0)                               # shaders compiled, first frames through
+                n0, t0 = v.stats()["frames_drawn"], time.perf_counter()
+                raf = page.evaluate(RAF_JS, 1000 * seconds)
+                res[f"{w}x{h}"] = {"server_fps": (v.stats()["frames_drawn"] - n0) / (time.perf_counter() - t0),
+                                   "browser_raf_fps": raf}
+                page.close()
             b.close()
         res["browser"] = exe
         return res
@@ -183,9 +188,13 @@ def main(argv=None) -> int:
         lv = case["live"]
         print(f"  draw step {lv['draw_ms']:.1f} ms/frame (all faces), {lv['bytes_per_frame'] / 1e6:.2f} MB of "
               "vertices per frame")
-        for key in ("server_fps", "browser_raf_fps", "server_fps_no_client"):
-            if key in lv:
-                print(f"  {key}: {lv[key]:.1f}")
+        if "server_fps_no_client" in lv:
+            print(f"  viewer loop, no browser: {lv['server_fps_no_client']:.1f} fps")
+        for w, h in VIEWPORTS:
+            if f"{w}x{h}" in lv:
+                r = lv[f"{w}x{h}"]
+                print(f"  browser {w}x{h} (SwiftShader): viewer sent {r['server_fps']:.1f} fps, browser drew "
+                      f"{r['browser_raf_fps']:.1f} fps")
     report["machine"]["load_avg_end"] = os.getloadavg()
     path = a.json or Path(__file__).resolve().parent / "results" / (
         f"viewer-{platform.node()}-{datetime.date.today().isoformat()}.json")

@@ -304,8 +304,9 @@ class Viewer:
 
     Use :func:`view` to make one. Attributes: ``url`` (``http://host:port``), ``port`` (the one bound:
     viser moves to the next free port when the asked one is taken), ``player`` (:class:`LivePlayer`).
-    Methods: :meth:`stop` (also a context manager), :meth:`wait` (block until stopped),
-    :meth:`stats` (the numbers shown on the page).
+    Methods: :meth:`play`, :meth:`pause`, :meth:`set_options` (re-plan in the background),
+    :meth:`stats` (the numbers shown on the page), :meth:`wait` (block until stopped), :meth:`stop`
+    (also as a context manager).
     """
 
     def __init__(self, player: LivePlayer, faces: np.ndarray, *, frame_rate: float = 24.0, host: str = "127.0.0.1",
@@ -423,9 +424,7 @@ class Viewer:
 
         @self.gui_play.on_click
         def _(_event) -> None:
-            self._playing = not self._playing
-            self.gui_play.label = "Pause" if self._playing else "Play"
-            self._dirty = True
+            self._set_playing(not self._playing)
 
         @self.gui_frame.on_update
         def _(event) -> None:
@@ -464,6 +463,19 @@ class Viewer:
         def _(_event) -> None:
             self._error_limit = max(float(self.gui_error_limit.value), 1e-12)
             self._dirty = True
+
+    def play(self) -> None:
+        """Start playing (as the page's Play button)."""
+        self._set_playing(True)
+
+    def pause(self) -> None:
+        """Stop at the current frame (as the page's Pause button)."""
+        self._set_playing(False)
+
+    def _set_playing(self, playing: bool) -> None:
+        self._playing = bool(playing)
+        self.gui_play.label = "Pause" if self._playing else "Play"
+        self._dirty = True
 
     def set_options(self, options: PlanOptions) -> None:
         """Re-plan with ``options`` in the background; the faces switch when the new plan is ready."""
@@ -518,9 +530,11 @@ class Viewer:
         self.gui_stats.content = self._stats_markdown(now)
 
     def stats(self) -> dict:
-        """``{"fps", "retarget_ms", "frame", "playing", "frames_drawn", "planning", "options"}``: the
-        displayed frames per second (frames sent in the last second), the median retarget time of one
-        frame (all targets), the current frame, ..."""
+        """The numbers the page shows: ``fps`` the frames retargeted and sent to the page per second
+        (over the last second; what a browser with a GPU displays), ``retarget_ms`` the median time to
+        retarget one frame onto all targets, ``frame`` / ``time`` the current (fractional) frame,
+        ``playing``, ``frames_drawn`` (a counter), ``planning`` (a re-plan is running), ``options``
+        (:class:`PlanOptions` in use) and ``max_error`` per target (None where the overlay is off)."""
         now = time.perf_counter()
         last = getattr(self, "_last", None)
         errors = [None if e is None else float(e.max()) for e in last.errors] if last is not None else []
@@ -535,7 +549,7 @@ class Viewer:
         if self.player.plan_error is not None:
             plan = f"re-plan failed: {self.player.plan_error}"
         scales = ", ".join(f"{v:.3f}" for v in self.player.scales)
-        lines = [f"**{s['fps']:.1f} fps** displayed &middot; **{s['retarget_ms']:.2f} ms** retarget/frame "
+        lines = [f"**{s['fps']:.1f} fps** sent &middot; **{s['retarget_ms']:.2f} ms** retarget/frame "
                  f"({len(self.player.targets)} targets{', ' + self.device_label if self.device_label else ''})",
                  f"frame {s['frame']} / {self.player.num_frames} &middot; {plan} &middot; s = {scales}"]
         if any(e is not None for e in s["max_error"]):
