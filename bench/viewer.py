@@ -147,7 +147,7 @@ def live(setup: dict, remesh, seconds: float, browser: bool) -> dict:
                                    "browser_raf_fps": raf}
                 page.close()
             b.close()
-        res["browser"] = exe
+        res["browser"] = os.path.basename(exe)
         return res
     finally:
         v.stop()
