@@ -131,6 +131,10 @@ def test_bad_inputs_fail_before_remeshing(ict):
         view(v, f, v[None], [v[:100]], remesh=object())
     with pytest.raises(ValueError, match="targets but"):
         view(v, f, v[None], [v], target_names=["a", "b"])
+    with pytest.raises(ValueError, match="frame_rate"):
+        view(v, f, v[None], [v], frame_rate=0.0, remesh=object())
+    with pytest.raises(ValueError, match="source_frames"):
+        view(v, f, v[None, :100], [v], remesh=object())
 
 
 def test_error_colors_scale():
@@ -179,6 +183,48 @@ def test_cli_warns_when_shared(monkeypatch, capsys):
     assert seen["host"] == "0.0.0.0" and seen["details"] == "local" and len(seen["targets"]) == 2
     assert main(["view", "--demo", "--backend", "scipy"]) == 0
     assert "no authentication" not in capsys.readouterr().err
+
+
+def test_cli_reads_files_and_checks_them(tmp_path, ict, monkeypatch, capsys):
+    """Files in: the animation is passed as a reader (frames read as they play), names come from the
+    target files, the frame rate is --frame-rate, else the file's, else 24 (the PC2 reader reports
+    none); mismatched references fail before any remeshing."""
+    import warpwave.viewer as viewer_module
+    from warpwave.cli import main
+    from warpwave.io import write_animation, write_mesh
+
+    v, f = ict["neutral"], ict["faces"]
+    write_mesh(tmp_path / "S.obj", v, f)
+    write_mesh(tmp_path / "wide.obj", v * [1.2, 1.0, 1.0], f)
+    write_animation(tmp_path / "A.pc2", np.stack([v, ict["jawOpen"], v]).astype(np.float32))
+    write_animation(tmp_path / "R.pc2", np.stack([v, v]).astype(np.float32))
+    seen = {}
+
+    class FakeViewer:
+        url, port = "http://127.0.0.1:9", 9
+
+        def wait(self):
+            seen["frame1"] = np.asarray(seen["source_frames"][1])
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+    monkeypatch.setattr(viewer_module, "view", lambda **kw: seen.update(kw) or FakeViewer())
+    files = ["view", "--source-neutral", str(tmp_path / "S.obj"), "--source-anim", str(tmp_path / "A.pc2"),
+             "--target-neutral", str(tmp_path / "wide.obj"), "--backend", "scipy"]
+    assert main(files) == 0
+    assert seen["target_names"] == ["wide"] and seen["frame_rate"] == 24.0 and len(seen["source_frames"]) == 3
+    assert np.allclose(seen["frame1"], ict["jawOpen"], atol=1e-4)       # float32 file
+    assert main(files + ["--frame-rate", "30"]) == 0 and seen["frame_rate"] == 30.0
+    seen.clear()
+    assert main(files + ["--reference", str(tmp_path / "R.pc2")]) == 2
+    err = capsys.readouterr().err
+    assert "R.pc2" in err and "2 frames" in err and not seen
+    assert main(files + ["--reference", str(tmp_path / "R.pc2"), str(tmp_path / "R.pc2")]) == 2
+    assert "2 --reference files for 1 targets" in capsys.readouterr().err
 
 
 # --- in a real browser ----------------------------------------------------------------------------------

@@ -757,10 +757,19 @@ def cmd_view(args) -> int:
     kwargs = _view_inputs(args)
     rate = args.frame_rate or kwargs.pop("frame_rate", None) or 24.0
     kwargs.pop("frame_rate", None)
-    print("remeshing and planning ...", flush=True)
-    viewer = view(**kwargs, levels=args.levels, base_faces=args.base_faces, scale=args.scale,
-                  frames=args.frame_mode, details=args.details, backend=backend, device=device,
-                  frame_rate=rate, host=args.host, port=args.port, max_fps=args.max_fps)
+    readers = [r for r in [kwargs["source_frames"], *(kwargs["references"] or [])] if hasattr(r, "close")]
+    with contextlib.ExitStack() as stack:
+        for r in readers:
+            stack.callback(r.close)
+        print("remeshing and planning ...", flush=True)
+        viewer = view(**kwargs, levels=args.levels, base_faces=args.base_faces, scale=args.scale,
+                      frames=args.frame_mode, details=args.details, backend=backend, device=device,
+                      frame_rate=rate, host=args.host, port=args.port, max_fps=args.max_fps)
+        _serve_view(viewer, args, backend, device)
+    return 0
+
+
+def _serve_view(viewer, args, backend: str, device) -> None:
     with viewer:
         print(f"warpwave view: {viewer.url} ({backend}" + (f" on {device}" if device else "") + "); Ctrl-C to stop",
               flush=True)
@@ -772,7 +781,6 @@ def cmd_view(args) -> int:
                 viewer.wait()
         except KeyboardInterrupt:
             print("warpwave view: stopped", flush=True)
-    return 0
 
 
 # --- entry point ----------------------------------------------------------------------------------

@@ -621,6 +621,10 @@ def view(source_neutral, faces, source_frames, targets, *, target_names: Sequenc
     if not viser_available():
         raise ImportError("warpwave.view needs viser: pip install 'warpwave[view]'")
     options = PlanOptions(scale, frames, details)
+    for name, value in (("frame_rate", frame_rate), ("max_fps", max_fps)):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or \
+                not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive number of frames per second, got {value!r}")
     s0 = validate_vertices(source_neutral, np.shape(source_neutral)[0], name="source_neutral", batch=False)
     f = validate_faces(faces, s0.shape[0])
     names = list(target_names) if target_names is not None else [f"target {k + 1}" for k in range(len(targets))]
