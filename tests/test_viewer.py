@@ -322,11 +322,20 @@ def _changed_count(a, b, box, threshold=24) -> int:
     return int((np.abs(a[box] - b[box]).max(axis=2) > threshold).sum())
 
 
-def _type_number(page, index: int, value) -> None:
-    """Type ``value`` into the ``index``-th number box of the page (0: frame, 1: speed) and press Enter."""
+def _type_number(page, index: int, value, done=None) -> None:
+    """Type ``value`` into the ``index``-th number box of the page (0: frame, 1: speed) and press Enter;
+    again (up to 4 times) until ``done()`` holds: a slider update from the server that lands while
+    typing can replace the text before Enter."""
     box = page.locator('input[inputmode="decimal"]').nth(index)
-    box.fill(str(value))
-    box.press("Enter")
+    for _ in range(4):
+        box.fill(str(value))
+        box.press("Enter")
+        end = time.monotonic() + 3.0
+        while done is not None and not done() and time.monotonic() < end:
+            time.sleep(0.05)
+        if done is None or done():
+            return
+    raise AssertionError(f"typing {value} into number box {index} did not take")
 
 
 def _select(page, current: str, option: str) -> None:
@@ -375,9 +384,8 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
             # mostly shaded face, not background (the meshes may arrive a moment after the page)
             page.get_by_role("button", name="Pause").click()
             page.get_by_role("button", name="Play").wait_for(timeout=10_000)
-            _type_number(page, 0, 10)                   # the frame slider's box
-            _type_number(page, 1, 0.5)                  # the speed slider's box
-            _wait(lambda: viewer.stats()["frame"] == 10 and viewer.stats()["time"] == 10.0, 10, "frame 10")
+            _type_number(page, 0, 10, lambda: viewer.stats()["time"] == 10.0)    # the frame slider's box
+            _type_number(page, 1, 0.5, lambda: viewer.stats()["speed"] == 0.5)             # the speed slider's box
             face_boxes = [_box(viewer, k, n) for k, n in enumerate(panels)]
             mouth_boxes = [_box(viewer, k, n[mouth]) for k, n in enumerate(panels)]
 
@@ -407,8 +415,7 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
             # 3. switching details mode (paused, mouth open) changes the rolled target, not the source
             page.get_by_role("button", name="Pause").click()
             page.get_by_role("button", name="Play").wait_for(timeout=10_000)
-            _type_number(page, 0, RAMP_FRAMES - 24)
-            _wait(lambda: viewer.stats()["frame"] == RAMP_FRAMES - 24, 10, "the frame typed on the page")
+            _type_number(page, 0, RAMP_FRAMES - 24, lambda: viewer.stats()["time"] == RAMP_FRAMES - 24)
             drawn_before = viewer.stats()["frames_drawn"]
             time.sleep(0.5)
             c = _shot(page, "global")

@@ -533,13 +533,13 @@ class Viewer:
         """The numbers the page shows: ``fps`` the frames retargeted and sent to the page per second
         (over the last second; what a browser with a GPU displays), ``retarget_ms`` the median time to
         retarget one frame onto all targets, ``frame`` / ``time`` the current (fractional) frame,
-        ``playing``, ``frames_drawn`` (a counter), ``planning`` (a re-plan is running), ``options``
+        ``playing``, ``speed``, ``frames_drawn`` (a counter), ``planning`` (a re-plan is running), ``options``
         (:class:`PlanOptions` in use) and ``max_error`` per target (None where the overlay is off)."""
         now = time.perf_counter()
         last = getattr(self, "_last", None)
         errors = [None if e is None else float(e.max()) for e in last.errors] if last is not None else []
         return {"fps": self._stats.fps(now), "retarget_ms": self._stats.ms(), "frame": int(self._time),
-                "time": float(self._time), "playing": self._playing, "frames_drawn": self._stats.frames_drawn,
+                "time": float(self._time), "playing": self._playing, "speed": self._speed, "frames_drawn": self._stats.frames_drawn,
                 "planning": self.player.planning, "options": self.player.options, "max_error": errors}
 
     def _stats_markdown(self, now: float) -> str:
