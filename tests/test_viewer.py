@@ -313,12 +313,8 @@ def _wait(cond, timeout=30.0, what="condition"):
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def _changed(a, b, box, threshold=24):
-    """Fraction of pixels of ``box`` whose colour changed by more than ``threshold`` (of 255)."""
-    return float((np.abs(a[box] - b[box]).max(axis=2) > threshold).mean())
-
-
 def _changed_count(a, b, box, threshold=24) -> int:
+    """Pixels of ``box`` whose colour changed by more than ``threshold`` (of 255)."""
     return int((np.abs(a[box] - b[box]).max(axis=2) > threshold).sum())
 
 
@@ -352,7 +348,7 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
     mouth = jaw > 0.3 * jaw.max()              # the vertices that jaw open moves most
     panels = [neutral, demo_targets[0].neutral, rolled]
     viewer = view(neutral, faces, jaw_ramp, panels[1:], target_names=["exaggerated", "rolled"],
-                  remesh=ict_remesh3, port=_free_port(), max_fps=24.0)
+                  remesh=ict_remesh3, port=_free_port(), max_fps=10.0)
     outside = []
     try:
         assert viewer.url.startswith("http://127.0.0.1:")
@@ -404,12 +400,20 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
 
             # 2. the frame advances while playing: the mouth region differs between two screenshots
             page.get_by_role("button", name="Play").click()
-            _wait(lambda: viewer.stats()["frame"] >= 70, 30, "the frame to advance past 70")
-            b = _shot(page, "playing")
+            # (identical geometry renders identical pixels; at frame 100+ several hundred pixels of the
+            # upright mouths' boxes change and 80+ of the rolled one's, which is small and sideways here.
+            # A software-rendered page may draw a few frames behind the viewer: a few tries.)
+            _wait(lambda: viewer.stats()["frame"] >= 100, 30, "the frame to advance past 100")
+            for _ in range(3):
+                b = _shot(page, "playing")
+                moved = [_changed_count(a, b, box) for box in mouth_boxes]
+                if min(moved) >= 40:
+                    break
             after = viewer.stats()
-            assert after["playing"] and 70 <= after["frame"] < RAMP_FRAMES - 1, after
-            for k, box in enumerate(mouth_boxes):
-                assert _changed(a, b, box) > 0.02, f"panel {k}: the mouth did not move while playing"
+            assert after["playing"] and 100 <= after["frame"] < RAMP_FRAMES - 1, after
+            for k, n in enumerate(moved):
+                assert n >= 40, f"panel {k}: the mouth did not move while playing ({n} pixels of its box " \
+                    f"changed, viewer at frame {after['frame']})"
             _step("frame advanced")
 
             # 3. switching details mode (paused, mouth open) changes the rolled target, not the source
@@ -423,11 +427,13 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
             _wait(lambda: viewer.stats()["options"].details == "local" and not viewer.stats()["planning"], 30,
                   "the local-details plan")
             _wait(lambda: viewer.stats()["frames_drawn"] > drawn_before, 10, "a redraw with the new plan")
-            time.sleep(0.5)
-            d = _shot(page, "local")
             # (a few millimetres at the lips, 1-3 pixels here: dozens of pixels change around the rolled
             # mouth; the source is drawn from the same geometry, so its pixels stay as they were)
-            moved = _changed_count(c, d, mouth_boxes[2], threshold=8)
+            for _ in range(3):
+                d = _shot(page, "local")
+                moved = _changed_count(c, d, mouth_boxes[2], threshold=8)
+                if moved >= 40:
+                    break
             still = _changed_count(c, d, face_boxes[0], threshold=8)
             assert moved >= 40, f"the rolled target did not change with details mode ({moved} pixels)"
             assert still <= 5, f"the source changed with the target's options ({still} pixels)"
@@ -440,8 +446,10 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
 
             _select(page, "off", "delta transfer")
             _wait(lambda: viewer.stats()["max_error"][1] is not None, 10, "the error overlay")
-            time.sleep(0.5)
-            e = _shot(page, "error")
+            for _ in range(3):
+                e = _shot(page, "error")
+                if saturated(e, face_boxes[2]) > saturated(d, face_boxes[2]) + 0.05:
+                    break
             assert saturated(e, face_boxes[2]) > saturated(d, face_boxes[2]) + 0.05
             assert abs(saturated(e, face_boxes[0]) - saturated(d, face_boxes[0])) < 0.01
             _step("error overlay")
