@@ -60,10 +60,11 @@ _EXPORTS = {
     "Remesh": "remesher",
     "RemeshQualityWarning": "remesher",
     "FaceRetargeter": "pipeline",
+    "view": "viewer",
 }
 _SUBMODULES = {"baselines", "io", "data", "mesh", "hierarchy", "butterfly", "wavelets", "frames",
                "retarget", "remesher", "remeshing", "warp_backend", "pipeline", "correspondence",
-               "contacts", "rig", "checks"}
+               "contacts", "rig", "checks", "batch", "viewer"}
 
 __all__ = sorted(_EXPORTS) + ["baselines", "io", "data"]
 
