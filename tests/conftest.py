@@ -1,7 +1,42 @@
-"""Shared fixtures: the bundled ICT face and one remesh of it per test session (remeshing takes seconds)."""
+"""Shared fixtures: the bundled ICT face and one remesh of it per test session (remeshing takes seconds),
+and the one list of Warp devices that every device test runs on.
+
+Device tests: a test (plain or hypothesis) that takes an argument named ``device`` is run once per
+entry of :func:`warp_test_devices` (as Warp's own tests do with ``get_test_devices()``): ``cpu``,
+then every ``cuda:N`` present; on a machine without a GPU a single ``cuda`` parameter is reported as
+skipped with the reason, so a CPU-only run shows what it did not check.
+"""
+import functools
+
 import pytest
 
+import stage_errors
 from warpwave.data import ict_face
+
+
+@functools.lru_cache(maxsize=None)
+def warp_test_devices() -> tuple:
+    """The Warp devices of this machine as pytest parameters: "cpu", "cuda:0", ..., or "cpu" and a
+    skipped "cuda" where no CUDA device exists. Computed once (``wp.init()`` is the first call)."""
+    import warp as wp
+
+    wp.init()
+    count = wp.get_cuda_device_count()
+    if count:
+        return ("cpu",) + tuple(f"cuda:{i}" for i in range(count))
+    return ("cpu", pytest.param("cuda", marks=pytest.mark.skip(reason="no CUDA device on this machine")))
+
+
+def pytest_generate_tests(metafunc):
+    """Parametrize every test that takes ``device`` over :func:`warp_test_devices`."""
+    if "device" in metafunc.fixturenames:
+        metafunc.parametrize("device", warp_test_devices())
+
+
+def pytest_runtest_setup(item):
+    """Tell the float32 error table (stage_errors.py) which device the test about to run uses."""
+    callspec = getattr(item, "callspec", None)
+    stage_errors.current_device = str(callspec.params.get("device", "cpu")) if callspec else "cpu"
 
 
 @pytest.fixture(scope="session")
@@ -45,3 +80,30 @@ def pytest_terminal_summary(terminalreporter):
         with open(path, "w") as fh:
             json.dump([dict(zip(("stage", "device", "max_abs_error", "bound", "ratio", "checks"), r))
                        for r in table], fh, indent=1)
+
+
+@pytest.fixture(scope="session")
+def retri_identity(ict):
+    """An ICT identity re-triangulated into another topology, with ground truth (conftest_correspond)."""
+    from conftest_correspond import retriangulated_identity
+    return retriangulated_identity(ict)
+
+
+@pytest.fixture(scope="session")
+def retri_identity_closed(ict):
+    """The same with the mouth and eye holes closed before re-triangulating."""
+    from conftest_correspond import retriangulated_identity
+    return retriangulated_identity(ict, closed=True)
+
+
+@pytest.fixture(scope="session")
+def retri_transfer(ict_remesh3, retri_identity):
+    """The ICT remesh's correspondence onto ``retri_identity`` (named landmarks, triangle points)."""
+    t = retri_identity
+    return ict_remesh3.transfer(t["vertices"], t["faces"], t["landmarks"])
+
+
+@pytest.fixture(scope="session")
+def retri_transfer_closed(ict_remesh3, retri_identity_closed):
+    t = retri_identity_closed
+    return ict_remesh3.transfer(t["vertices"], t["faces"], t["landmarks"])

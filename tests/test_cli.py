@@ -18,6 +18,7 @@ import warpwave.remesher as remesh_module
 from warpwave.cli import _bar, _NoBar, main
 from warpwave.data import ict_face
 from warpwave.io import open_animation, read_animation, write_animation, write_mesh
+from warpwave.remesher import semi_regular_remesh
 from warpwave.retarget import Retargeter
 
 FRAMES = 12
@@ -78,7 +79,8 @@ def test_demo_writes_every_output(demo):
         usd = True
     except ImportError:
         usd = False
-    names = ["source.pc2", "source_neutral.obj", "sheet.png", "report.json", "report.md"]
+    names = ["source.pc2", "source_neutral.obj", "sheet.png", "report.json", "report.md", "scan.pc2",
+             "scan_neutral.obj"]
     for t in ("exaggerated", "rotated"):
         names += [f"{t}.pc2", f"{t}_neutral.obj"]
         assert os.path.exists(out / f"{t}.usd") == usd
@@ -89,14 +91,16 @@ def test_demo_writes_every_output(demo):
         frames = read_animation(out / f"{t}.pc2")
         assert frames.shape == (FRAMES, 9409, 3) and frames.dtype == np.float32
         assert np.isfinite(frames).all()
+    scan = read_animation(out / "scan.pc2")   # the third target has another topology, its own vertices
+    assert scan.shape == (FRAMES, 8838, 3) and np.isfinite(scan).all()
     img = mpimg.imread(out / "sheet.png")
-    assert img.shape[:2] == (4 * 360, 3 * 320)  # rows: 4 key frames; columns: source | 2 targets
+    assert img.shape[:2] == (4 * 360, 4 * 320)  # rows: 4 key frames; columns: source | 2 targets | scan
 
 
 def test_demo_report_has_stages_and_small_errors(demo):
     _, out = demo
     report = json.loads((out / "report.json").read_text())
-    for stage in ("load", "remesh", "precompute", "retarget", "map back", "write", "sheet"):
+    for stage in ("load", "remesh", "precompute", "retarget", "write", "sheet"):
         assert report["stages_seconds"][stage] >= 0
     assert report["frames"] == FRAMES and report["levels"] == LEVELS
     assert report["remesh_quality"]["loops_kept"] is True
@@ -183,8 +187,7 @@ def test_retarget_remeshed_matches_the_library(smile_case, shared_remesh, capsys
     got = read_animation(out)
     assert got.shape == (5, 9409, 3)
     rm = shared_remesh(neutral, faces, levels=LEVELS)
-    r = Retargeter(rm.hierarchy, rm.sample(neutral)[0], rm.sample(target)[0])
-    want = rm.to_original(r.retarget(rm.sample(frames)), neutral=target)
+    want = rm.retargeter(target).retarget(frames)
     # PC2 stores float32: coordinates up to ~20 cm round to within 2e-6 cm; the retargeting itself
     # is the same float64 computation chunked differently (sums reordered, ~1e-12).
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-5)
@@ -198,7 +201,7 @@ def test_retarget_semi_regular_input_skips_remeshing(smile_case, shared_remesh, 
     _, neutral, faces, target, frames = smile_case
     rm = shared_remesh(neutral, faces, levels=LEVELS)
     h = rm.hierarchy
-    s0, t0, x = rm.sample(neutral)[0], rm.sample(target)[0], rm.sample(frames)
+    s0, t0, x = rm.sample(neutral), rm.sample(target), rm.sample(frames)
     write_mesh(tmp_path / "s.obj", s0, h.faces())
     write_mesh(tmp_path / "t.ply", t0, h.faces())
     write_animation(tmp_path / "a.pc2", x.astype(np.float32))
@@ -209,8 +212,12 @@ def test_retarget_semi_regular_input_skips_remeshing(smile_case, shared_remesh, 
     assert "semi-regular input" in stdout and "remeshed" not in stdout
     got = np.load(tmp_path / "o.npy")
     assert got.shape == (5, h.num_vertices(), 3)
-    r = Retargeter(h, s0, t0, details="local", scale=1.5)
-    want = r.retarget(read_animation(tmp_path / "a.pc2").astype(np.float64))
+    x = read_animation(tmp_path / "a.pc2").astype(np.float64)
+    own = semi_regular_remesh(h, s0)          # identity maps: no residual, the contact band still applies
+    want = own.retargeter(t0, details="local", scale=1.5).retarget(x)
+    bare = Retargeter(h, s0, t0, details="local", scale=1.5).retarget(x)
+    np.testing.assert_allclose(own.retargeter(t0, details="local", scale=1.5, contacts=False).retarget(x), bare,
+                               rtol=0, atol=1e-9)
     # npy keeps the float64 result; the OBJ stores %.17g, so the inputs round-trip exactly.
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
 

@@ -3,7 +3,7 @@
 Refinement ``j -> j + 1`` keeps the ``V = num_vertices(j)`` old vertices and appends one new vertex per
 level-``j`` edge: new vertex ``m`` (global index ``V + m``) lies on edge ``m = (a, b)`` of
 ``h.topology(j)``. Its position is a fixed linear combination (a *stencil*) of level-``j`` positions;
-the stencils are the rows of ``N^j`` (num_new(j) x V) and ``P^j = [I; N^j]`` (DESIGN.md section 2).
+the stencils are the rows of ``N^j`` (num_new(j) x V) and ``P^j = [I; N^j]`` (docs/design.md §2).
 Every stencil's weights sum to 1 (affine invariance) and no stencil uses a reflected or substituted
 point. Linear precision (a linear function sampled on the mesh is predicted exactly at the edge
 midpoints): R1, R4 and R5 have it on a regular lattice, R2 on Zorin's characteristic configuration
@@ -82,6 +82,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .checks import check_int
 from .hierarchy import Hierarchy
 from .mesh import MeshTopology, validate_vertices
 
@@ -364,8 +365,7 @@ def subdivide(h: Hierarchy, base_vertices, level: int | None = None, *, backend:
     if backend == "scipy" and device is not None:
         raise ValueError(f"the SciPy backend runs on the host; device must be None, got {device!r}")
     level = h.levels if level is None else level
-    if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or not 0 <= level <= h.levels:
-        raise ValueError(f"level must be an integer in 0..{h.levels}, got {level!r}")
+    level = check_int("level", level, 0, h.levels)
     if backend == "warp" and level > 0:
         from .warp_backend import WarpSubdivision, resolve_device
         dev = resolve_device(device)

@@ -16,9 +16,10 @@ from .arcs import LoopArcs
 from .flatten import signed_areas
 from .locate import locate
 
-__all__ = ["BaseMesh", "BaseBuilder", "sample_boundary"]
+__all__ = ["BaseMesh", "BaseBuilder", "sample_boundary", "canonical_faces"]
 
 MIN_ANGLE = 30.0          # Triangle's quality bound in degrees (its guarantee holds up to ~33.8)
+SNAP = 2.0 ** -11         # grid of Triangle's input points, a fraction of the parameter domain's extent
 
 
 @dataclass
@@ -38,20 +39,45 @@ class BaseMesh:
     chords: np.ndarray = field(repr=False)
 
 
-def sample_boundary(arcs: LoopArcs, anchors: list[np.ndarray], spacing: float, min_pieces: list[int]):
+def sample_boundary(arcs: LoopArcs, anchors: list[np.ndarray], spacing, min_pieces: list[int]):
     """Arc positions sampling each loop: every anchor (sorted arc positions) kept, each stretch between
-    anchors cut into ``max(min_pieces, round(len / spacing))`` equal pieces. Returns a list of arrays."""
+    anchors cut into ``max(min_pieces, round(len / spacing))`` equal pieces. ``spacing``: one length or
+    one per loop. Returns a list of arrays."""
     out = []
+    spacing = np.broadcast_to(np.asarray(spacing, dtype=np.float64), (len(anchors),))
     for l, anc in enumerate(anchors):
         length = arcs.length(l)
         anc = np.sort(np.asarray(anc, dtype=np.float64))
         nxt = np.r_[anc[1:], anc[0] + length]
         pts = []
         for a, b in zip(anc, nxt):
-            m = max(int(min_pieces[l]), int(round((b - a) / spacing)))
+            m = max(int(min_pieces[l]), int(round((b - a) / spacing[l])))
             pts.append(a + (b - a) * np.arange(m) / m)
-        out.append(np.mod(np.concatenate(pts), length))
+        out.append(wrap_arc(np.concatenate(pts), length))
     return out
+
+
+def wrap_arc(s: np.ndarray, length: float) -> np.ndarray:
+    """Arc positions taken modulo the perimeter, with those within 1e-6 of the perimeter put at 0:
+    a sample on the loop's start is otherwise 0 or ``length - 1e-16`` by its last bits, and comes
+    first or last when the samples are sorted (which renumbers the base vertices)."""
+    s = np.mod(np.asarray(s, dtype=np.float64), length)
+    return np.where(s > length * (1 - 1e-6), 0.0, s)
+
+
+def snap_to_grid(p: np.ndarray) -> np.ndarray:
+    """(N, 2) points rounded to a power-of-two grid of about ``SNAP`` of the domain's extent (but no more
+    than an eighth of the closest pair), so that Triangle, whose output is a deterministic function of
+    its input bits, gets the same input when the parameterisation moves by float noise (Triangle's
+    quality refinement places off-centres at exactly the angle bound, so its later tests tie and a
+    change of 1e-7 in a point added or removed a base vertex). A point changes only where noise carries
+    a coordinate across a grid line: about 2 * noise / grid per coordinate."""
+    from scipy.spatial import cKDTree
+
+    extent = float(np.ptp(p, axis=0).max())
+    closest = float(cKDTree(p).query(p, k=2)[0][:, 1].min())
+    grid = 2.0 ** np.floor(np.log2(min(SNAP * extent, closest / 8)))
+    return np.round(p / grid) * grid
 
 
 def _chords_cross(p: np.ndarray, seg: np.ndarray) -> np.ndarray:
@@ -94,7 +120,7 @@ def _polygons(arcs: LoopArcs, uv: np.ndarray, samples: list[np.ndarray]):
         ch = np.vstack(chords)[bad]
         for l in range(len(samples)):
             sel = ch[ch[:, 0] == l]
-            mids = LoopArcs.midpoint(sel[:, 1], sel[:, 2], arcs.length(l))
+            mids = wrap_arc(LoopArcs.midpoint(sel[:, 1], sel[:, 2], arcs.length(l)), arcs.length(l))
             samples[l] = np.unique(np.r_[samples[l], mids])
     raise ValueError("could not sample the boundary loops into simple, disjoint polygons")
 
@@ -135,7 +161,10 @@ class BaseBuilder:
 
     def __init__(self, uv, faces, area3, arcs: LoopArcs, samples, fills, hole_loops):
         self.uv, self.faces, self.area3, self.arcs = uv, faces, area3, arcs
-        self.p, self.seg, self.chords, self.loop_in, self.s_in = _polygons(arcs, uv, samples)
+        p, self.seg, self.chords, self.loop_in, self.s_in = _polygons(arcs, uv, samples)
+        self.p = snap_to_grid(p)
+        if _chords_cross(self.p, self.seg).size:
+            self.p = p                              # snapping made two chords cross: keep the exact points
         self.holes = _hole_points(uv, fills, self.p, self.seg, self.loop_in, hole_loops)
         self.face_centroids = uv[faces].mean(axis=1)
 
@@ -209,10 +238,22 @@ class BaseBuilder:
         return BaseMesh(uv=uv, faces=faces, loop=loop, s=s, tri=out, chords=self.chords)
 
 
+def canonical_faces(faces: np.ndarray) -> np.ndarray:
+    """(F, 3) the same triangles in an order that depends on the vertex ids only: each rotated (its
+    orientation kept) to start at its smallest id, rows sorted. Triangle lists the same triangulation
+    in an order that follows its floating-point history, so a change at the noise level reorders it."""
+    f = np.asarray(faces)
+    r = np.argmin(f, axis=1)
+    f = np.stack([f[np.arange(len(f)), (r + k) % 3] for k in range(3)], axis=1)
+    return f[np.lexsort((f[:, 2], f[:, 1], f[:, 0]))]
+
+
 def _run_triangle(tri_in: dict, opts: str) -> dict:
     import triangle
 
     out = triangle.triangulate(tri_in, "Q" + opts)
     if "triangles" not in out or len(out["triangles"]) == 0:
         raise ValueError("Triangle produced no base triangles")
+    # Per-triangle refinement limits are given in this order, and Triangle's refinement follows it.
+    out["triangles"] = canonical_faces(out["triangles"]).astype(np.int32)
     return out
