@@ -13,8 +13,7 @@ import warp as wp
 from warpwave.kernels import fused as FK
 from warpwave.warp_backend import WarpRetargetPipeline, _choose_fused, resolve_device
 
-from test_warp_backend import (_pipeline_case, assert_close, device, oracle_retarget, tables,  # noqa: F401
-                               tol)
+from test_warp_backend import _pipeline_case, assert_close, oracle_retarget, tables, tol  # noqa: F401
 
 _CUDA = wp.get_cuda_device_count() > 0
 
@@ -27,7 +26,7 @@ def _variants(dev: str):
 
 
 @pytest.mark.parametrize("local", [False, True], ids=["global", "local"])
-def test_fused_kernel_equals_oracle(tables, device, local):  # noqa: F811
+def test_fused_kernel_equals_oracle(tables, device, local):  # noqa: F811 (tables: the imported fixture)
     N, A, s = tables
     S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(21), local, frames=9)
     ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
@@ -158,3 +157,19 @@ def test_tiled_kernel_with_real_lanes_on_cpu(tables, tmp_path):  # noqa: F811
                    check=True, timeout=600)
     ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
     assert_close(np.load(tmp_path / "out.npy"), ref, tol(S - S0, S0, T0), "retarget fused, 32 cpu lanes")
+
+
+def test_concurrent_calls_from_threads_on_cpu(tables):  # noqa: F811
+    """Callers' own threads may launch the cpu form at once (warpwave.pipeline_warp does): each thread
+    has its own scratch row, so the results equal the serial ones."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    N, A, s = tables
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(24), True, frames=2000)
+    p = WarpRetargetPipeline(N, A, maps, S0, T0, device="cpu", details_identity_from=k, cpu_threads=1)
+    parts = [wp.array(S[i::4].astype(np.float32), dtype=wp.vec3, device="cpu") for i in range(4)]
+    serial = [p.retarget(x).numpy() for x in parts]
+    with ThreadPoolExecutor(4) as pool:
+        for _ in range(5):
+            got = list(pool.map(lambda x: p.retarget(x).numpy(), parts))
+            assert all(np.array_equal(g, r) for g, r in zip(got, serial))

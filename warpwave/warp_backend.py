@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -680,13 +681,25 @@ _PREVIEW_BLOCK_DIM = 1024
 
 
 class _FusedChoice:
-    """The fused kernel a pipeline runs: tile capacity ("cpu": a scratch row), frames per block, threads
+    """The fused kernel a pipeline runs: tile capacity ("cpu": a scratch row per thread), frames per block, threads
     per block."""
 
     def __init__(self, capacity, frames_per_block: int, block_dim: int):
         self.capacity, self.frames_per_block, self.block_dim = capacity, frames_per_block, block_dim
         self.kernel = FK.retarget_kernel(capacity, frames_per_block)
-        self.scratch = None          # cpu: (worker threads, V_n) rows of the frame-block type
+        self._scratch = {}           # cpu: thread id -> its (1, V_n) row of the frame-block type
+        self._lock = threading.Lock()
+
+    def scratch(self, vn: int, device) -> wp.array:
+        """The calling thread's scratch row (cpu form): launches from several threads at once (the
+        bridge's ``cpu_threads``, or a caller's own threads) never share one. Made on first use."""
+        key = threading.get_ident()
+        with self._lock:
+            row = self._scratch.get(key)
+            if row is None:
+                row = self._scratch[key] = wp.zeros((1, vn), dtype=FK.block_type(self.frames_per_block),
+                                                    device=device)
+        return row
 
     def __repr__(self) -> str:
         return (f"fused(capacity={self.capacity}, frames_per_block={self.frames_per_block}, "
@@ -790,9 +803,7 @@ class WarpRetargetPipeline(_Runner):
                                                self.source_neutral, self.target_neutral, self.device)
             # a preview frame: one frame per block (no idle rows); on CUDA all its work in one block
             self._preview_fused = _FusedChoice(self.fused.capacity, 1, 1 if self.device.is_cpu else _PREVIEW_BLOCK_DIM)
-            for fz, rows in ((self.fused, self.cpu_threads), (self._preview_fused, 1)):
-                if self.device.is_cpu:      # one scratch row per worker thread (concurrent launches)
-                    fz.scratch = wp.zeros((rows, vn), dtype=FK.block_type(fz.frames_per_block), device=self.device)
+            for fz in (self.fused, self._preview_fused):
                 wp.load_module(fz.kernel.module, device=self.device)
 
     @classmethod
@@ -803,7 +814,7 @@ class WarpRetargetPipeline(_Runner):
 
     def _enqueue(self, src, dst, record, slot: int = 0):
         """Launches of one chunk: source frames ``src`` (c, V_n) -> target frames ``dst`` (c, V_n): one
-        fused launch (:attr:`fused`) or the multi-launch sequence. ``slot``: the cpu worker's scratch row."""
+        fused launch (:attr:`fused`) or the multi-launch sequence. ``slot``: the cpu worker's index."""
         if self.fused is not None:
             self._enqueue_fused(src, dst, record, slot)
         else:
@@ -825,7 +836,8 @@ class WarpRetargetPipeline(_Runner):
         fz = fz or self.fused
         blocks = -(-f // fz.frames_per_block)
         if self.device.is_cpu:
-            cmd = wp.launch(fz.kernel, dim=blocks, inputs=[src, dst, self._fused_tables, fz.scratch, slot],
+            cmd = wp.launch(fz.kernel, dim=blocks, inputs=[src, dst, self._fused_tables,
+                                                           fz.scratch(self.num_vertices(), self.device), 0],
                             device=self.device, record_cmd=record is not None)
         else:
             cmd = wp.launch_tiled(fz.kernel, dim=[blocks], inputs=[src, dst, self._fused_tables],
