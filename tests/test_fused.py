@@ -59,7 +59,7 @@ def test_auto_choice_follows_shared_memory():
     assert _choose_fused(cpu, 100, "multi", None, None) is None
     with pytest.raises(ValueError, match="frames_per_block must be one of"):
         _choose_fused(cpu, 100, "auto", 5, None)
-    with pytest.raises(ValueError, match="block_dim must be an integer"):
+    with pytest.raises(ValueError, match="block_dim must be (an integer )?in 1..1024"):
         _choose_fused(cpu, 100, "auto", None, 0)
     with pytest.raises(ValueError, match="kernel must be one of"):
         WarpRetargetPipeline([np.ones((1, 2)) / 2], None, np.eye(3)[None].repeat(3, 0), np.zeros((3, 3)),

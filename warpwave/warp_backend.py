@@ -61,6 +61,7 @@ import numpy as np
 import scipy.sparse as sp
 import warp as wp
 
+from .checks import check_int
 from .kernels import lifting as K
 
 try:        # the fused kernels need Warp's tile API (tile_scatter_masked, block_dim); older Warp: multi
@@ -243,19 +244,9 @@ class _Runner:
     def __init__(self, prediction, update, device, cpu_threads: int | None, max_chunk_bytes: int,
                  device_chunk_frames: int | None):
         self.device = resolve_device(device)
-        if device_chunk_frames is not None and (isinstance(device_chunk_frames, bool) or not isinstance(
-                device_chunk_frames, (int, np.integer)) or device_chunk_frames < 1):
-            raise ValueError(f"device_chunk_frames must be None or an integer >= 1, got {device_chunk_frames!r}")
-        self.device_chunk_frames = None if device_chunk_frames is None else int(device_chunk_frames)
-        if cpu_threads is None:
-            cpu_threads = _available_cores()
-        if isinstance(cpu_threads, bool) or not isinstance(cpu_threads, (int, np.integer)) or cpu_threads < 1:
-            raise ValueError(f"cpu_threads must be None or an integer >= 1, got {cpu_threads!r}")
-        if isinstance(max_chunk_bytes, bool) or not isinstance(max_chunk_bytes, (int, np.integer)) \
-                or max_chunk_bytes < 1:
-            raise ValueError(f"max_chunk_bytes must be a positive integer, got {max_chunk_bytes!r}")
-        self.cpu_threads = int(cpu_threads)
-        self.max_chunk_bytes = int(max_chunk_bytes)
+        self.device_chunk_frames = check_int("device_chunk_frames", device_chunk_frames, 1, none_ok=True)
+        self.cpu_threads = check_int("cpu_threads", _available_cores() if cpu_threads is None else cpu_threads, 1)
+        self.max_chunk_bytes = check_int("max_chunk_bytes", max_chunk_bytes, 1)
         self.sizes = _level_sizes(prediction)
         n = len(self.sizes) - 1
         if update is None:
@@ -721,8 +712,7 @@ def _choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim) -> 
     if frames_per_block is not None and frames_per_block not in FK.FRAMES_PER_BLOCK:
         raise ValueError(f"frames_per_block must be one of {FK.FRAMES_PER_BLOCK}, got {frames_per_block!r}")
     bd = bd_default if block_dim is None else block_dim
-    if isinstance(bd, bool) or not isinstance(bd, (int, np.integer)) or not 1 <= bd <= 1024:
-        raise ValueError(f"block_dim must be an integer in [1, 1024], got {block_dim!r}")
+    bd = check_int("block_dim", bd, 1, 1024)
     if device.is_cpu:
         return _FusedChoice("cpu", frames_per_block or fpb_default, 1)
     limit = int(device.max_shared_memory_per_block)
@@ -779,8 +769,7 @@ class WarpRetargetPipeline(_Runner):
         if not np.all(np.isfinite(maps)):
             raise ValueError("coefficient_maps has non-finite values")
         k = (v0 if maps.shape[0] == v0 else vn) if details_identity_from is None else details_identity_from
-        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not (v0 <= k <= maps.shape[0]):
-            raise ValueError(f"details_identity_from must be an integer in [{v0}, {maps.shape[0]}], got {k!r}")
+        k = check_int("details_identity_from", k, v0, maps.shape[0])
         full = np.broadcast_to(np.eye(3), (vn, 3, 3)).copy()
         full[:k] = maps[:k]
         self.map_details = int(k > v0)
