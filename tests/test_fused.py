@@ -70,7 +70,8 @@ def test_auto_choice_follows_shared_memory():
 def test_auto_choice_on_cuda():
     dev = resolve_device("cuda:0")
     limit = dev.max_shared_memory_per_block
-    c = _choose_fused(dev, 5214, "auto", None, None)                  # paper scale fits
+    assert _choose_fused(dev, 5214, "auto", None, None) is None       # auto: multi-launch on CUDA (measured)
+    c = _choose_fused(dev, 5214, "fused", None, None)                 # paper scale fits when asked
     assert c is not None and c.capacity >= 5214 and FK.tile_bytes(c.capacity, c.frames_per_block) <= limit
     big = FK.CAPACITIES[-1] + 1
     assert _choose_fused(dev, big, "auto", None, None) is None        # production scale: multi-launch

@@ -666,7 +666,9 @@ class WarpSubdivision(_Runner):
 KERNEL_CHOICES = ("auto", "fused", "multi")
 # Block shapes of the fused kernel (frames per block, threads per block) per device kind. cpu: one lane
 # per block (Warp's CPU tile semantics), four frames for independent accumulators.
-_FUSED_DEFAULTS = {"cpu": (8, 1), "cuda": (1, 256)}
+# cuda: 3 frames, 256 threads, the fastest fused variant measured on an H100 (paper scale, F = 100k:
+# 59.5 ms against 78.5 ms for 1 frame x 256 threads; bench/results/cuda-h100-2026-12-15-fused.json).
+_FUSED_DEFAULTS = {"cpu": (8, 1), "cuda": (3, 256)}
 # Threads of the one block that runs a preview frame on CUDA.
 _PREVIEW_BLOCK_DIM = 1024
 
@@ -715,6 +717,12 @@ def _choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim) -> 
     bd = check_int("block_dim", bd, 1, 1024)
     if device.is_cpu:
         return _FusedChoice("cpu", frames_per_block or fpb_default, 1)
+    if kernel == "auto":
+        # Measured on an H100 (bench/results/cuda-h100-2026-12-15-fused.json, paper scale): the fused
+        # kernel is no faster than the multi-launch ones in batch (59.5 ms at best against 61.0 ms for
+        # 100k frames, 7.1% against 6.9% of the copy floor) and slower in preview (136 us against 104 us
+        # host in / host out), so "auto" keeps the multi-launch kernels on CUDA; kernel="fused" asks.
+        return None
     limit = int(device.max_shared_memory_per_block)
     if frames_per_block is not None and bd > FK.MAX_BLOCK_DIM[frames_per_block]:
         raise ValueError(f"block_dim must be at most {FK.MAX_BLOCK_DIM[frames_per_block]} with "
@@ -747,11 +755,12 @@ class WarpRetargetPipeline(_Runner):
         (:mod:`warpwave.kernels.fused`, a block of frames per thread block, held in shared memory on
         CUDA); "multi": the multi-launch kernels (:mod:`warpwave.kernels.lifting`): 2n analysis + 2n
         synthesis - 1 launches for n levels, fewer with lazy lifting. "auto" takes the fused kernel on
-        cpu and on CUDA where a frame block fits the device's shared memory per block (on an H100 up
-        to 19,200 vertices for one frame per block), else the multi-launch kernels; :attr:`fused` says
-        which (None: multi-launch).
+        cpu (measured 2x the multi-launch kernels there) and the multi-launch kernels on CUDA (the fused
+        one, where a frame block fits the shared memory per block, up to 19,200 vertices for one frame on
+        an H100, measured no faster there: see :func:`_choose_fused`); :attr:`fused` says which (None:
+        multi-launch).
     frames_per_block, block_dim : the fused kernel's frames per block (1, 2, 3, 4 or 8) and threads
-        per block (CUDA); default: 8 frames, one lane on cpu; 1 frame, 256 threads on CUDA. A preview
+        per block (CUDA); default: 8 frames, one lane on cpu; 3 frames, 256 threads on CUDA. A preview
         frame on CUDA runs in one block of :data:`_PREVIEW_BLOCK_DIM` threads.
     """
 
