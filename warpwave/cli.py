@@ -114,6 +114,26 @@ def _add_compute(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", default="auto", choices=("auto", "scipy", "warp"), help=_BACKEND_HELP)
 
 
+def _add_method(p: argparse.ArgumentParser, levels_help: str, *, initial: bool = False) -> None:
+    """The remesh and retarget options shared by retarget, rig and view (``initial``: the viewer's, which
+    the page can change)."""
+    first = "initial " if initial else ""
+    p.add_argument("--levels", type=_positive_int, default=3, metavar="L", help=levels_help)
+    p.add_argument("--base-faces", type=_positive_int, default=None, metavar="N",
+                   help="approximate face count of the base mesh when remeshing (default: the remesher's, "
+                        "150-300 faces)")
+    p.add_argument("--scale", type=_scale_arg, default="length", metavar="{length,area,NUMBER}",
+                   help=f"{first}displacement scale s: 'length' (default) sqrt(area_T / area_S) of the base "
+                        "meshes, 'area' the paper's literal area ratio area_T / area_S, or a positive number")
+    p.add_argument("--frames", dest="frame_mode", choices=("principal", "edge"), default="principal",
+                   help=f"{first}local frames at base vertices: 'principal' (normal and principal curvature "
+                        "directions, default) or 'edge' (normal and the tangent toward a fixed neighbour)")
+    p.add_argument("--details", choices=("global", "local"), default="global",
+                   help=f"{first}detail coefficients: 'global' (the paper: copied in world axes, default) or "
+                        "'local' (re-expressed in per-vertex frames and scaled; use it when the target is "
+                        "rotated or rescaled relative to the source)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="warpwave",
@@ -164,22 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--target-neutral", required=True, metavar="T", help="target face, neutral expression (mesh)")
     r.add_argument("--out", required=True, metavar="O",
                    help="output animation; its extension chooses the format (e.g. .pc2, .mdd, .npy, .glb)")
-    r.add_argument("--levels", type=_positive_int, default=3, metavar="L",
-                   help="subdivision levels when remeshing (default 3; ignored for semi-regular input, "
-                        "whose levels are read from its connectivity)")
-    r.add_argument("--base-faces", type=_positive_int, default=None, metavar="N",
-                   help="approximate face count of the base mesh when remeshing (default: the remesher's, "
-                        "150-300 faces)")
-    r.add_argument("--scale", type=_scale_arg, default="length", metavar="{length,area,NUMBER}",
-                   help="displacement scale s: 'length' (default) sqrt(area_T / area_S) of the base meshes, "
-                        "'area' the paper's literal area ratio area_T / area_S, or a positive number")
-    r.add_argument("--frames", dest="frame_mode", choices=("principal", "edge"), default="principal",
-                   help="local frames at base vertices: 'principal' (normal and principal curvature "
-                        "directions, default) or 'edge' (normal and the tangent toward a fixed neighbour)")
-    r.add_argument("--details", choices=("global", "local"), default="global",
-                   help="detail coefficients: 'global' (the paper: copied in world axes, default) or "
-                        "'local' (re-expressed in per-vertex frames and scaled; use it when the target is "
-                        "rotated or rescaled relative to the source)")
+    _add_method(r, "subdivision levels when remeshing (default 3; ignored for semi-regular input, whose "
+                   "levels are read from its connectivity)")
     r.add_argument("--target-landmarks", metavar="TL", default=None,
                    help="landmarks of a target of another topology: JSON {name: vertex index} (or {name: "
                         "{triangle, barycentric}}) matched by name with the source's (the bundled ICT face's "
@@ -678,16 +684,7 @@ def _add_rig_parser(sub) -> None:
     g.add_argument("--source-landmarks", metavar="S.json", default=None,
                    help="landmarks on S, matched to T's by name (default for the bundled ICT face: its own)")
     g.add_argument("--out", required=True, metavar="RIG", help="output rig: .glb, .usd, .usda or .usdc")
-    g.add_argument("--levels", type=_positive_int, default=3, metavar="L",
-                   help="subdivision levels when remeshing S (default 3)")
-    g.add_argument("--base-faces", type=_positive_int, default=None, metavar="N",
-                   help="approximate face count of the base mesh when remeshing (default: the remesher's)")
-    g.add_argument("--scale", type=_scale_arg, default="length", metavar="{length,area,NUMBER}",
-                   help="displacement scale s, as for 'warpwave retarget' (default length)")
-    g.add_argument("--frames", dest="frame_mode", choices=("principal", "edge"), default="principal",
-                   help="local frames at base vertices, as for 'warpwave retarget' (default principal)")
-    g.add_argument("--details", choices=("global", "local"), default="global",
-                   help="detail coefficients, as for 'warpwave retarget' (default global)")
+    _add_method(g, "subdivision levels when remeshing S (default 3)")
     _add_compute(g)
     g.add_argument("--allow-bad-remesh", action="store_true",
                    help="go on when the remesher's quality check fails, as for 'warpwave retarget'")
@@ -751,16 +748,7 @@ def _add_view_parser(sub) -> None:
                    "(S's topology)")
     w.add_argument("--reference", nargs="+", metavar="R", default=None,
                    help="per target, an animation to measure the error overlay against")
-    w.add_argument("--levels", type=_positive_int, default=3, metavar="L",
-                   help="subdivision levels of the source remesh (default 3)")
-    w.add_argument("--base-faces", type=_positive_int, default=None, metavar="N",
-                   help="approximate face count of the remesher's base mesh (default: the remesher's)")
-    w.add_argument("--scale", type=_scale_arg, default="length", metavar="{length,area,NUMBER}",
-                   help="initial displacement scale (default 'length'; changeable on the page)")
-    w.add_argument("--frames", dest="frame_mode", choices=("principal", "edge"), default="principal",
-                   help="initial local frames mode (default principal)")
-    w.add_argument("--details", choices=("global", "local"), default="global",
-                   help="initial details mode (default global)")
+    _add_method(w, "subdivision levels of the source remesh (default 3)", initial=True)
     w.add_argument("--backend", choices=("warp", "scipy"), default="warp",
                    help="'warp' (default, float32 kernels) or 'scipy' (float64 reference, CPU)")
     w.add_argument("--device", default=None, metavar="{cpu,cuda,cuda:N}",

@@ -23,24 +23,17 @@ import scipy.sparse as sp
 import warp as wp
 
 from .kernels import topology as K
-from .warp_backend import WarpRetargetPipeline, resolve_device
+from .warp_backend import WarpRetargetPipeline, _available_cores, _csr, _upload_csr, resolve_device
 
 __all__ = ["WarpFacePipeline"]
 
 DEFAULT_CHUNK_BYTES = 64 << 20
 
 
-def _upload_csr(m, device) -> tuple:
-    """(indptr int32, indices int32, weights float32) of a CSR matrix on ``device`` (sorted, zeros
-    dropped; empty index arrays padded to one element so every array has storage)."""
-    m = sp.csr_matrix(m, dtype=np.float64, copy=True)
-    m.sum_duplicates()
-    m.eliminate_zeros()
-    m.sort_indices()
-    idx = m.indices.astype(np.int32) if m.nnz else np.zeros(1, np.int32)
-    w = m.data.astype(np.float32) if m.nnz else np.zeros(1, np.float32)
-    return (wp.array(m.indptr.astype(np.int32), dtype=wp.int32, device=device),
-            wp.array(idx, dtype=wp.int32, device=device), wp.array(w, dtype=wp.float32, device=device))
+def _table(m, device) -> tuple:
+    """A sparse map as the kernels' CSR table on ``device``: the bridge's canonical CSR (sorted, zeros
+    dropped, finite) uploaded as (indptr int32, indices int32, weights float32)."""
+    return _upload_csr(_csr(m, m.shape, "map"), device)
 
 
 class WarpFacePipeline:
@@ -57,8 +50,8 @@ class WarpFacePipeline:
         self.fine = WarpRetargetPipeline(plan.prediction, plan.update, plan.coefficient_maps, zeros, zeros,
                                          device=dev, details_identity_from=plan.identity_from,
                                          cpu_threads=1)
-        self.S_s, self.T_s, self.T_t = (_upload_csr(src.S, dev), _upload_csr(src.T, dev), _upload_csr(tgt.T, dev))
-        self.C = _upload_csr(pipeline.source_map, dev)
+        self.S_s, self.T_s, self.T_t = _table(src.S, dev), _table(src.T, dev), _table(tgt.T, dev)
+        self.C = _table(pipeline.source_map, dev)
         self.x0 = wp.array(pipeline._x0.astype(np.float32), dtype=wp.vec3, device=dev)
         self.y0 = wp.array(pipeline._y0.astype(np.float32), dtype=wp.vec3, device=dev)
         self.add_residual = int(pipeline.residual)
@@ -73,7 +66,6 @@ class WarpFacePipeline:
         k = pipeline.contact_maps if w is not None else np.eye(3)[None]
         self.contact_maps = wp.array(np.ascontiguousarray(k, dtype=np.float32), dtype=wp.mat33, device=dev)
         if cpu_threads is None:
-            from .warp_backend import _available_cores
             cpu_threads = _available_cores()
         self.cpu_threads = max(1, int(cpu_threads))
         self.chunk = max(1, max_chunk_bytes // (12 * max(self.vs, self.vt, self.vn) * 4))
