@@ -131,17 +131,22 @@ def summary(rows: list[dict]) -> list[dict]:
                      "worst_pose": max(sel, key=lambda r: r["rel_max"])["pose"],
                      "blink_lid_excess": lid_excess(blink),
                      "self_intersections_worst": max((a - b for a, b in si), default=None),
+                     # The issue's bound: at most 10% over the reference's own count on every pose.
+                     "self_intersections_worst_ratio": max(((a - b) / b if b else (0.0 if a == 0 else float("inf"))
+                                                            for a, b in si), default=None),
                      "self_intersections_ref_max": max((b for _, b in si), default=None)})
     return out
 
 
 def print_table(summ: list[dict]) -> None:
     print(f"{'identity':>8} {'k':>4} {'method':<15} {'mean err':>9} {'max err':>8} {'worst pose':<16} "
-          f"{'lid gap vs ref':>14} {'self-int - ref':>14}")
+          f"{'lid gap vs ref':>14} {'self-int - ref':>14} {'(worst %)':>9}")
     for s in summ:
         si = "-" if s["self_intersections_worst"] is None else f"{s['self_intersections_worst']:+d}"
+        r = s.get("self_intersections_worst_ratio")
+        ratio = "-" if r is None else f"{100 * r:+.0f}%"
         print(f"{s['identity']:>8d} {s['factor']:>4g} {s['method']:<15} {s['mean_rel_mean']:>9.4f} "
-              f"{s['max_rel_max']:>8.4f} {s['worst_pose']:<16} {100 * s['blink_lid_excess']:>13.1f}% {si:>14}")
+              f"{s['max_rel_max']:>8.4f} {s['worst_pose']:<16} {100 * s['blink_lid_excess']:>13.1f}% {si:>14} {ratio:>9}")
 
 
 def main(argv=None) -> int:

@@ -4,6 +4,7 @@ import pytest
 import trimesh
 
 from warpwave import Hierarchy, Retargeter, build_plan, subdivide
+from warpwave.retarget import FRAME_MODES, support_rotations
 from warpwave.frames import principal_frames
 
 
@@ -60,7 +61,7 @@ def sphere():
 
 
 @pytest.mark.parametrize("details", ["global", "local"])
-@pytest.mark.parametrize("frames_mode", ["principal", "edge"])
+@pytest.mark.parametrize("frames_mode", FRAME_MODES)
 @pytest.mark.parametrize("mesh", ["patch", "sphere"])
 def test_source_onto_itself_returns_source(mesh, frames_mode, details, request):
     h, neutral, frames = request.getfixturevalue(mesh)
@@ -211,15 +212,16 @@ def test_linear_operator_equals_the_lifted_path(patch):
         np.testing.assert_allclose((op @ x.reshape(-1) + offset).reshape(vn, 3), r.retarget(x), rtol=0, atol=1e-11)
 
 
+@pytest.mark.parametrize("mode", FRAME_MODES)
 @pytest.mark.parametrize("details", ["global", "local"])
-def test_build_plan_alone_is_the_retargeters_plan(sphere, details):
+def test_build_plan_alone_is_the_retargeters_plan(sphere, details, mode):
     """build_plan is the Retargeter's whole precomputation: the same maps bit for bit; each map is
     s R_T R_S^T (so M M^T = s^2 I to float64 rounding, 1e-12), the identity from identity_from on."""
     h, fine, frames = sphere
     target = 1.3 * fine + 0.05 * np.sin(4 * fine)
-    plan = build_plan(h, fine, target, scale="length", frames="principal", details=details,
+    plan = build_plan(h, fine, target, scale="length", frames=mode, details=details,
                       lifting="lounsbery", disk=1, max_twist=10)
-    r = Retargeter(h, fine, target, details=details)
+    r = Retargeter(h, fine, target, details=details, frames=mode)
     assert np.array_equal(plan.coefficient_maps, r.plan.coefficient_maps)
     assert plan.scale == r.scale and np.array_equal(plan.fallback0, r.fallback0)
     assert np.array_equal(plan.source_frames0, r.source_frames0)
@@ -232,3 +234,55 @@ def test_build_plan_alone_is_the_retargeters_plan(sphere, details):
     with pytest.raises(ValueError, match="details"):
         build_plan(h, fine, target, scale="length", frames="principal", details="world", lifting="lounsbery",
                    disk=1, max_twist=10)
+
+
+def _rotation(axis, degrees):
+    axis = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    t = np.radians(degrees)
+    return np.eye(3) + np.sin(t) * k + (1 - np.cos(t)) * k @ k
+
+
+def test_support_rotations_recover_a_rigid_turn_and_the_identity(sphere):
+    """frames="region": each base vertex's rotation is the best rigid fit of its scaling function's
+    region, so equal faces give the identity and a rigidly turned, scaled and moved target gives that
+    turn at every base vertex (both to 1e-12: float64 SVD of a well-conditioned 3x3 covariance)."""
+    h, fine, _ = sphere
+    r = Retargeter(h, fine, fine)
+    assert r.frames_mode == "region"                         # the default
+    rot = support_rotations(r.transform, fine, fine)
+    assert np.abs(rot - np.eye(3)).max() < 1e-12
+    turn = _rotation([1, 2, 0.5], 35.0)
+    moved = 0.7 * fine @ turn.T + np.array([3.0, -1.0, 2.0])
+    rot = support_rotations(r.transform, fine, moved)
+    assert np.abs(rot - turn).max() < 1e-12
+    assert np.abs(np.linalg.det(rot) - 1).max() < 1e-12
+    # The whole retarget then equals the turned, scaled source motion (global details copy the
+    # details in world axes, so only local details turn every level).
+    rt = Retargeter(h, fine, moved, details="local")
+    d = 0.01 * np.sin(5 * fine)
+    out = rt.retarget(fine + d)
+    assert np.abs(out - (moved + 0.7 * d @ turn.T)).max() < 1e-12 * np.abs(moved).max() * 10
+
+
+def test_region_rotations_are_smaller_than_point_frames_on_ict():
+    """On the ICT face and identity002 (bundled), the region fit turns base displacements by less than
+    the paper's principal point frames do (the source of its larger worst-vertex errors,
+    bench/quality.py): measured 9.5 -> 4.4 degrees at the worst base vertex. Asserted: at most 3/4 of
+    the principal frames' worst angle, and every region rotation a proper rotation (det 1, 1e-12)."""
+    import warpwave as ww
+    from warpwave.data import ict_face
+
+    v, f = ict_face()
+    rm = ww.remesh(v, f, levels=2)
+    target = ict_face("identity002")[0]
+    fine_s, fine_t = rm.S @ v, rm.S @ target
+
+    def worst_angle(r):
+        m = r.plan.coefficient_maps[:rm.hierarchy.num_vertices(0)] / r.scale
+        assert np.abs(np.linalg.det(m) - 1).max() < 1e-12
+        return np.degrees(np.arccos(np.clip((np.trace(m, axis1=1, axis2=2) - 1) / 2, -1, 1))).max()
+
+    region = worst_angle(Retargeter(rm.hierarchy, fine_s, fine_t))
+    principal = worst_angle(Retargeter(rm.hierarchy, fine_s, fine_t, frames="principal"))
+    assert region < 0.75 * principal, (region, principal)

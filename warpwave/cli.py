@@ -19,6 +19,8 @@ import time
 
 import numpy as np
 
+from .retarget import FRAME_MODES
+
 __all__ = ["main", "build_parser", "CliError"]
 
 EXIT_USAGE = 2
@@ -125,9 +127,11 @@ def _add_method(p: argparse.ArgumentParser, levels_help: str, *, initial: bool =
     p.add_argument("--scale", type=_scale_arg, default="length", metavar="{length,area,NUMBER}",
                    help=f"{first}displacement scale s: 'length' (default) sqrt(area_T / area_S) of the base "
                         "meshes, 'area' the paper's literal area ratio area_T / area_S, or a positive number")
-    p.add_argument("--frames", dest="frame_mode", choices=("principal", "edge"), default="principal",
-                   help=f"{first}local frames at base vertices: 'principal' (normal and principal curvature "
-                        "directions, default) or 'edge' (normal and the tangent toward a fixed neighbour)")
+    p.add_argument("--frames", dest="frame_mode", choices=FRAME_MODES, default=FRAME_MODES[0],
+                   help=f"{first}frame change at base vertices: 'region' (default: the rotation that best "
+                        "carries each base vertex's region from source to target), 'principal' (the paper: "
+                        "normal and principal curvature directions) or 'edge' (normal and the tangent toward "
+                        "a fixed neighbour)")
     p.add_argument("--details", choices=("global", "local"), default="global",
                    help=f"{first}detail coefficients: 'global' (the paper: copied in world axes, default) or "
                         "'local' (re-expressed in per-vertex frames and scaled; use it when the target is "

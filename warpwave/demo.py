@@ -155,9 +155,9 @@ def make_targets(neutral: np.ndarray) -> list[Target]:
     shift = np.array([4.0, -2.0, 1.0])
     return [
         Target("exaggerated", "neutral + 2.5 * (identity000 - neutral)", neutral + 2.5 * (id0 - neutral),
-               np.eye(3), (("principal", "global"), ("edge", "global"))),
+               np.eye(3), (("region", "global"), ("principal", "global"), ("edge", "global"))),
         Target("rotated", "0.85 * R_y(25 deg) * identity001 + (4, -2, 1) cm", s * id1 @ r.T + shift,
-               s * r, (("principal", "local"), ("edge", "local"), ("principal", "global"))),
+               s * r, (("region", "local"), ("principal", "local"), ("edge", "local"), ("principal", "global"))),
     ]
 
 

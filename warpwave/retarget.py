@@ -44,7 +44,10 @@ from .hierarchy import Hierarchy
 from .mesh import check_vertex_shape, face_areas, validate_vertices
 from .wavelets import WaveletTransform
 
-__all__ = ["Retargeter", "RetargetPlan", "build_plan", "base_area"]
+__all__ = ["Retargeter", "RetargetPlan", "build_plan", "base_area", "support_rotations", "FRAME_MODES"]
+
+#: Accepted ``frames`` modes; the first is the default (see :class:`Retargeter`).
+FRAME_MODES = ("region", "principal", "edge")
 
 # Frames per chunk in retarget(): the reference path holds about 6 arrays of (chunk, Vn, 3) float64
 # at once, each at most DEFAULT_CHUNK_BYTES, so its working memory beyond the caller's input and
@@ -89,7 +92,7 @@ def base_area(vertices0: np.ndarray, faces0: np.ndarray) -> float:
     return float(face_areas(vertices0, faces0).sum())
 
 
-def build_plan(hierarchy: Hierarchy, source_neutral, target_neutral, *, scale="length", frames="principal",
+def build_plan(hierarchy: Hierarchy, source_neutral, target_neutral, *, scale="length", frames="region",
                details="global", lifting="lounsbery", disk=1, max_twist: float = DEFAULT_MAX_TWIST,
                transform: WaveletTransform | None = None) -> RetargetPlan:
     """The retargeting map of one (source, target) pair as a :class:`RetargetPlan` (float64).
@@ -106,8 +109,8 @@ def build_plan(hierarchy: Hierarchy, source_neutral, target_neutral, *, scale="l
     """
     if not isinstance(hierarchy, Hierarchy):
         raise ValueError(f"h must be a warpwave.Hierarchy, got {type(hierarchy).__name__}")
-    if frames not in ("principal", "edge"):
-        raise ValueError(f"frames must be 'principal' or 'edge', got {frames!r}")
+    if frames not in FRAME_MODES:
+        raise ValueError(f"frames must be one of {', '.join(map(repr, FRAME_MODES))}, got {frames!r}")
     if details not in ("global", "local"):
         raise ValueError(f"details must be 'global' or 'local', got {details!r}")
     h = hierarchy
@@ -125,16 +128,24 @@ def build_plan(hierarchy: Hierarchy, source_neutral, target_neutral, *, scale="l
     faces0 = h.faces(0)
     s = _scale_factor(scale, base_area(src_levels[0], faces0), base_area(tgt_levels[0], faces0))
 
-    # Base frames on the two level-0 meshes.
-    src0, tgt0 = level_frames(h, src_levels[0], tgt_levels[0], 0, frames, max_twist=twist)
     maps = np.broadcast_to(np.eye(3), (vn, 3, 3)).copy()
     v0 = h.num_vertices(0)
+    # Point frames ("principal", "edge"; the region mode's detail frames are edge frames).
+    point_mode = "edge" if frames == "region" else frames
+    src0, tgt0 = level_frames(h, src_levels[0], tgt_levels[0], 0, point_mode, max_twist=twist)
+    if frames == "region":
+        # The frame change of each base vertex is the rotation of the region its displacement moves
+        # (its scaling function's support), not of two point frames; the target frame is reported as
+        # that rotation of the source frame, so maps stay s R_T R_S^T.
+        rotation = support_rotations(transform, s0, t0)
+        tgt0 = tgt0._replace(frames=np.einsum("vab,vbc->vac", rotation, src0.frames))
     maps[:v0] = s * np.einsum("vab,vcb->vac", tgt0.frames, src0.frames)
     identity_from = v0
     if details == "local":
         for j in range(h.levels):
             lo, hi = h.num_vertices(j), h.num_vertices(j + 1)
-            fs, ft = level_frames(h, src_levels[j + 1], tgt_levels[j + 1], j + 1, frames, lo, max_twist=twist)
+            fs, ft = level_frames(h, src_levels[j + 1], tgt_levels[j + 1], j + 1, point_mode, lo,
+                                  max_twist=twist)
             maps[lo:hi] = s * np.einsum("vab,vcb->vac", ft.frames, fs.frames)
         identity_from = vn
     return RetargetPlan(
@@ -143,6 +154,47 @@ def build_plan(hierarchy: Hierarchy, source_neutral, target_neutral, *, scale="l
         coefficient_maps=maps, identity_from=identity_from, source_neutral=s0, target_neutral=t0,
         scale=s, source_frames0=src0.frames, target_frames0=tgt0.frames, fallback0=src0.fallback.copy(),
         transform=transform)
+
+
+def support_rotations(transform: WaveletTransform, source: np.ndarray, target: np.ndarray, *,
+                      block: int = 64) -> np.ndarray:
+    """(V0, 3, 3) float64 rotations ``R_i`` that best carry each base vertex's region of the source
+    onto the target's (``frames="region"``).
+
+    transform : the :class:`~warpwave.WaveletTransform` of the shared hierarchy.
+    source, target : (Vn, 3) float64 finest-level neutrals.
+
+    The region of base vertex ``i`` is the support of its scaling function ``phi_i`` (a unit coarse
+    coefficient synthesized to the finest level: what its base displacement moves), weighted by
+    ``|phi_i|``; ``R_i`` is the weighted least-squares rotation (Kabsch: the polar factor of the
+    weighted cross-covariance, a reflection excluded) between the centred source and target points of
+    that region. Why: the paper's frame change ``R_T R_S^T`` at a base vertex (eq. 4-5) is meant to
+    turn the displacement with the surface; measured from two point frames (curvature axes or an edge
+    tangent) it follows local features that differ between faces (on ICT identities up to 9.7-18
+    degrees at 1x/2x), and turns the whole region's motion with them, which the region's own fit does
+    not (2.4-10.5 degrees; docs/design.md §4). Equal faces give the identity exactly (to rounding).
+    ``block`` scaling functions are synthesized at a time (memory ``Vn * block`` floats)."""
+    h = transform.hierarchy
+    v0, vn = h.num_vertices(0), h.num_vertices()
+    x = np.asarray(source, dtype=np.float64)
+    y = np.asarray(target, dtype=np.float64)
+    outer = (x[:, :, None] * y[:, None, :]).reshape(vn, 9)           # x_v y_v^T per vertex
+    out = np.empty((v0, 3, 3))
+    for a in range(0, v0, block):
+        b = min(v0, a + block)
+        w = np.zeros((vn, b - a))
+        w[np.arange(a, b), np.arange(b - a)] = 1.0
+        transform.synthesize_columns(w, out=w)
+        np.abs(w, out=w)
+        total = w.sum(axis=0)
+        cx, cy = (w.T @ x) / total[:, None], (w.T @ y) / total[:, None]
+        cov = (w.T @ outer).reshape(-1, 3, 3) - total[:, None, None] * cx[:, :, None] * cy[:, None, :]
+        u, _, vt = np.linalg.svd(cov)
+        d = np.sign(np.linalg.det(np.einsum("kba,kcb->kac", vt, u)))  # det(V U^T)
+        d[d == 0] = 1.0
+        vt[:, 2, :] *= d[:, None]
+        out[a:b] = np.einsum("kba,kcb->kac", vt, u)                   # V diag(1, 1, d) U^T
+    return out
 
 
 def _scale_factor(scale, area_s: float, area_t: float) -> float:
@@ -226,8 +278,11 @@ class Retargeter:
     scale : "length" (default) ``s = sqrt(area_T / area_S)`` of the two base meshes — displacements are
         lengths, so they scale with the square root of the paper's area ratio; "area" the literal
         ratio ``area_T / area_S``; or a positive float used as given.
-    frames : "principal" (normal and Taubin principal directions, made consistent, edge-tangent
-        fallback near umbilics) or "edge" (normal and the tangent toward the canonical neighbour).
+    frames : how the frame change ``R_T R_S^T`` of eq. 4-5 is measured. "region" (default): at each
+        base vertex, the rotation that best carries the support of its scaling function from source to
+        target (:func:`support_rotations`), local detail frames as for "edge"; "principal" (the paper:
+        normal and Taubin principal directions, made consistent, edge-tangent fallback near umbilics);
+        "edge" (normal and the tangent toward the canonical neighbour).
     details : "global" (the paper: detail displacements copied unchanged, in world axes) or "local"
         (re-expressed from source to target frames and scaled; a rotated, rescaled target then gets a
         rotated, rescaled expression).
@@ -253,7 +308,7 @@ class Retargeter:
     plan : :class:`RetargetPlan`.
     """
 
-    def __init__(self, h: Hierarchy, source_neutral, target_neutral, *, scale="length", frames="principal",
+    def __init__(self, h: Hierarchy, source_neutral, target_neutral, *, scale="length", frames="region",
                  details="global", lifting="lounsbery", disk=1, backend="scipy", device=None,
                  chunk_frames: int | None = None, max_twist: float = DEFAULT_MAX_TWIST):
         if backend not in ("scipy", "warp"):

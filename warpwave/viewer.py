@@ -32,7 +32,7 @@ import numpy as np
 __all__ = ["view", "demo_inputs", "Viewer", "LivePlayer", "ViewTarget", "PlanOptions", "error_colors",
            "viser_available"]
 
-FRAMES_MODES = ("principal", "edge")
+from .retarget import FRAME_MODES as FRAMES_MODES  # noqa: E402
 DETAILS_MODES = ("global", "local")
 ERROR_MODES = ("off", "delta transfer", "reference")
 
@@ -50,10 +50,10 @@ def viser_available() -> bool:
 @dataclass(frozen=True)
 class PlanOptions:
     """Options of one retargeting plan: ``scale`` "length", "area" or a positive number; ``frames``
-    "principal" / "edge"; ``details`` "global" / "local" (see :class:`warpwave.Retargeter`)."""
+    "region" / "principal" / "edge"; ``details`` "global" / "local" (see :class:`warpwave.Retargeter`)."""
 
     scale: str | float = "length"
-    frames: str = "principal"
+    frames: str = "region"
     details: str = "global"
 
     def __post_init__(self):
@@ -591,7 +591,7 @@ def _default_device(backend: str, device: str | None) -> str | None:
 
 def view(source_neutral, faces, source_frames, targets, *, target_names: Sequence[str] | None = None,
          references: Sequence | None = None, remesh=None, levels: int = 3, base_faces: int | None = None,
-         scale="length", frames: str = "principal", details: str = "global", backend: str = "warp",
+         scale="length", frames: str = "region", details: str = "global", backend: str = "warp",
          device: str | None = None, frame_rate: float = 24.0, host: str = "127.0.0.1", port: int = 8080,
          max_fps: float = 60.0, playing: bool = True, block: bool = False) -> Viewer:
     """Open the live viewer on ``http://host:port`` (returns at once unless ``block``).

@@ -19,7 +19,7 @@ manifest's folder::
     # landmarks = "hero_landmarks.json"   # needed for another topology: {name: vertex index}
     # scale = "length"                # "length" | "area" | a positive number
     # details = "global"              # "global" | "local"
-    # frames = "principal"            # "principal" | "edge"
+    # frames = "region"               # "region" | "principal" | "edge"
     # residual = true                 # carry the residual level (docs/design.md §10)
     # levels = 3                      # a remesh of the source at these levels for this target
 

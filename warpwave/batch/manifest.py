@@ -170,7 +170,7 @@ class _Checker:
             if not ok:
                 self.fail(f"{where}.scale", f"expected 'length', 'area' or a positive number, got {s!r}")
             out["scale"] = float(s) if not isinstance(s, str) else s
-        for key, choices in (("details", ("global", "local")), ("frames", ("principal", "edge"))):
+        for key, choices in (("details", ("global", "local")), ("frames", ("region", "principal", "edge"))):
             if key in table:
                 if table[key] not in choices:
                     self.fail(f"{where}.{key}", f"expected one of {', '.join(choices)}, got {table[key]!r}")

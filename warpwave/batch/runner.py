@@ -25,7 +25,7 @@ from .manifest import Manifest, ManifestError, TargetSpec, load_manifest
 __all__ = ["run", "JobRecord", "BatchReport", "DEFAULT_REPORT"]
 
 DEFAULT_REPORT = "batch-report.json"
-_METHOD_DEFAULTS = {"scale": "length", "details": "global", "frames": "principal", "residual": True}
+_METHOD_DEFAULTS = {"scale": "length", "details": "global", "frames": "region", "residual": True}
 
 
 @dataclass
