@@ -16,9 +16,12 @@ from warpwave.pipeline import FaceRetargeter
 
 POSES = ("jawOpen", "blink", "mouthSmile_L", "browInnerUp_L")
 # Mean error within 1.5x of the same-topology result's (the bound). The worst vertex does NOT
-# meet the 1.5x: measured 3.9x on jaw open (one lower-lip vertex beside the mouth corner moves
-# like the upper lip, 0.52 of the largest displacement off) and 2.9x on blink (a lid margin vertex).
-# The bound here guards against regressions only; it is not the target.
+# meet the 1.5x: measured (region frames) 4.86x on jaw open, open variant (one lower-lip vertex
+# beside the mouth corner moves like the upper lip, 0.52 of the largest displacement off; the same-
+# topology max fell to 0.106 with region frames, so the ratio rose from 3.9x), 2.9x / 2.6x on blink
+# (open / closed: a lid margin vertex), 2.0x on smile (open). Matching target vertices only to fine
+# faces that agree with their normal brings jaw open to 1.47x but makes the Lee Perry-Smith lips part
+# 2.4x instead of 8.7x, so it was not kept. The bound here guards against regressions only.
 MEAN_RATIO = 1.5
 MAX_RATIO = 5.0
 
@@ -105,10 +108,25 @@ def test_real_face_of_another_topology(ict, lps, tmp_path):
     # source's opening times s; the lid check, a blink within 30% of the neutral gap, is NOT met:
     # measured 55% and 103% at these margins, so it is printed, not asserted).
     assert gaps["mouth"][1] > 1.2 * gaps["mouth"][0]
+    # The scan's own inner-lip contour (its landmarks 60-67 and the points between them): jaw open parts
+    # it by about 8x (measured 0.026 -> 0.22; the source's opening times s is 0.28 more). Its own lid
+    # contours (36-41, 42-47) close to 41% / 100% of their neutral gap in the blink (measured; the right
+    # upper lid passes the lower one: the scan's eye is more closed than the ICT eye times s), so the
+    # issue's 30% is not met and not asserted.
+    _, _, lm = lee_perry_smith()
+
+    def contour(ids):
+        return np.array([lm[f"mp68_{a}"] if b is None else lm[f"mp68_{a}_{b}"] for a, b in ids])
+
+    upper = contour([(60, None), (60, 61), (61, None), (61, 62), (62, None), (62, 63), (63, None), (63, 64), (64, None)])
+    lower = contour([(64, None), (64, 65), (65, None), (65, 66), (66, None), (66, 67), (67, None), (67, 60), (60, None)])
+    lips = contour_gap(out, upper, lower)
+    print("scan's own inner-lip gap per pose", np.round(lips, 4).tolist())
+    assert lips[1] > 4 * lips[0] and lips[2] < 1.05 * lips[0]
     assert gaps["mouth"][2] < 1.05 * gaps["mouth"][0]            # a blink does not open the mouth
     flips = _flipped(tv, out, tf)
     print("flipped faces per pose", flips.tolist(), "of", len(tf))
-    # Measured 0 / 185 / 152 (1.05% at jaw open: the contact band stretches the closed mouth seam; 0.26%
+    # Measured 0 / 184 / 158 (1.04% at jaw open: the contact band stretches the closed mouth seam; 0.26%
     # with contacts=False). The 1% is not met at jaw open; this bound guards regressions.
     assert np.all(flips < 0.015 * len(tf))
     write_animation(tmp_path / "lps.pc2", out.astype(np.float32))
