@@ -101,7 +101,9 @@ def test_residual_lowers_the_error_against_icts_linear_model(ict_remesh3, ict):
     d = np.linalg.norm(ref - target, axis=1)
     errs = {}
     for residual in (True, False):
-        out = ict_remesh3.retargeter(target, residual=residual).retarget(blink)
+        # Without the contact band, which near the lids carries the source motion whole (and would
+        # hide the residual's part there).
+        out = ict_remesh3.retargeter(target, residual=residual, contacts=False).retarget(blink)
         e = np.linalg.norm(out - ref, axis=1)
         errs[residual] = (e.mean() / d.mean(), e.max() / d.max())
     print(f"blink on 2x identity000: with residual mean {errs[True][0]:.4f} max {errs[True][1]:.4f}; "

@@ -26,10 +26,10 @@ displacement still returns ``Y0`` exactly, and a face retargeted onto itself (or
 topology with ``s = 1`` and identical base frames) gets ``D`` back exactly: ``T_s d + r = D``.
 
 Contacts (docs/design.md §10). Near the lid and lip contours (a band along each inner hole's boundary,
-weight ``w`` 1 on the contour and 0 at :data:`CONTACT_BAND` hole widths) the source displacement itself
-is carried: ``Y = Y0 + (1 - w) (T_t e + M C r) + w K C D``, with ``K`` the hole's width on the target
-over its width on the source (the lids' travel follows the eyes' size, not the face's), turned by the
-local frame change for local details. The wavelet retarget
+weight ``w`` 1 up to :data:`CONTACT_PLATEAU` of the band and 0 at :data:`CONTACT_BAND` hole widths)
+the source displacement itself is carried: ``Y = Y0 + (1 - w) (T_t e + M C r) + w K C D``, with ``K``
+for a lid the lids' gap on the target over the source's (a blink closes the target's own opening) and
+for the lips the scale ``s``, turned by the local frame change for local details. The wavelet retarget
 turns and scales base displacements by the change of frames between the faces, which is right for the
 face as a whole but leaves lids open after a blink and can push lips through each other in a press;
 in the band the two sides of a gap move as the source's do, so they meet where the source's meet.
@@ -38,7 +38,7 @@ Still linear in ``D``. ``residual=False, contacts=False`` gives the paper's map 
 """
 from __future__ import annotations
 
-from typing import Iterable, Iterator
+from typing import Iterable, Iterator, NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -48,7 +48,7 @@ from .frames import paired_frames
 from .mesh import check_vertex_shape, validate_faces, validate_vertices
 from .retarget import DEFAULT_CHUNK_BYTES, Retargeter, _check_host_frames
 
-__all__ = ["FaceRetargeter", "contact_weights", "CONTACT_BAND"]
+__all__ = ["FaceRetargeter", "contact_weights", "ContactHole", "CONTACT_BAND", "CONTACT_PLATEAU"]
 
 # Options passed through to the fine-level Retargeter (its keyword arguments, less the backend's).
 _RETARGETER_OPTIONS = ("scale", "frames", "details", "lifting", "disk", "max_twist")
@@ -224,19 +224,33 @@ class FaceRetargeter:
     def _contact_band(self) -> None:
         """Contact weights ``w`` (V_t,) and maps ``K`` (V_t, 3, 3) of the target (module docstring).
 
-        Each hole's band is built on the source (:func:`contact_weights`) and carried by ``C``; its
-        scale is the hole's width on the target over its width on the source (corner to corner, the
-        corners put on the two fine neutrals by the source's ``T``): the lids' travel follows the size
-        of the eyes, not of the face. ``K = c R`` with ``R`` the local frame change of the residual
-        maps (``M / s``) for local details, the identity for global ones."""
+        Each hole's band is built on the source (:func:`contact_weights`) and carried by ``C``. Its
+        factor ``c``:
+
+        - a lid (an eye hole): the gap between the two lids on the target over the source's (median
+          distance between the two sides, :func:`warpwave.contacts.contour_gap`, the sides put on the two
+          fine neutrals by the source's ``T``), so a blink closes the target's own opening, however wide
+          it is against the face: the two sides meet where the source's meet;
+        - the lips: the retarget's scale ``s``, as the wavelet part around them uses. The mouth hole of
+          a cropped face is bounded by the lips' inner surface rolled into the mouth, so its gap does not
+          measure how far the lips travel to meet (0.82 cm on the ICT neutral, whose lips touch).
+
+        ``K = c R`` with ``R`` the local frame change of the residual maps (``M / s``) for local details,
+        the identity for global ones."""
+        from .contacts import contour_gap
+
         w_t = np.zeros(self.num_target_vertices)
         cw_t = np.zeros(self.num_target_vertices)
-        corners_map = self.source.T
-        for w_s, corners in contact_weights(self._x0, self.source_faces, per_hole=True):
-            ends_s = corners_map[corners] @ self._fine_x0
-            ends_t = corners_map[corners] @ self._fine_y0
-            c = float(np.linalg.norm(ends_t[1] - ends_t[0]) / np.linalg.norm(ends_s[1] - ends_s[0]))
-            w = self.source_map @ w_s
+        on_source = self.source.T @ self._fine_x0             # the source's own vertices, and
+        on_target = self.source.T @ self._fine_y0             # their points on the target
+        for hole in contact_weights(self._x0, self.source_faces, per_hole=True):
+            if hole.name == "mouth":
+                c = float(self.scale)
+            else:
+                gap_s = contour_gap(on_source, hole.side_a, hole.side_b)
+                gap_t = contour_gap(on_target, hole.side_a, hole.side_b)
+                c = float(gap_t / gap_s) if gap_s > 0 else float(self.scale)
+            w = self.source_map @ hole.weights
             w_t += w
             cw_t += c * w
         if not np.any(w_t > 0):
@@ -291,16 +305,38 @@ def _residual_maps(h, fine_source, fine_target, T, scale: float) -> np.ndarray:
     return out
 
 
-# A contour's band reaches this fraction of its hole's width (corner to corner) into the face: the
-# lids' full travel (a blink moves the whole upper lid) and the lips' margin, not the cheeks.
-CONTACT_BAND = 0.35
+# A contour's band reaches this fraction of its hole's width (corner to corner) into the face, and the
+# source motion is carried whole (w = 1) over its inner CONTACT_PLATEAU part: the lids' full travel and
+# the lips themselves, whose two sides must move relative to each other exactly as the source's do.
+# Measured on ICT identities 000-003 at 1x / 2x (bench/quality.py, 12 poses), against the 0.35 band
+# with no plateau of the first version: self-intersecting faces over the reference's own count on the
+# worst pose +0-257% -> +0-19% (identity002's cheek puff: 100 -> 28 faces, the reference's 28), mean
+# error 0.014-0.094 -> 0.008-0.080, worst vertex 0.023-0.140 -> 0.023-0.131; a 0.35 band with the same
+# plateau gave the same intersections and a worst vertex up to 0.140. On the Lee Perry-Smith scan (not
+# ICT) the closed mouth's seam pays for it: flipped faces at jaw open 184 -> 242 of 17,672.
+CONTACT_BAND = 0.6
+CONTACT_PLATEAU = 0.5
 
 
-def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTACT_BAND, per_hole: bool = False):
-    """(V,) float64 contact weights: 1 on the boundary of each inner hole (eyes, mouth: the lid and lip
-    contours), falling smoothly (C1 smoothstep of the edge-path distance) to 0 at ``band`` times the
-    hole's corner-to-corner width; 0 on a face without inner holes. The outer rim is not a contact.
-    ``per_hole``: a list of ((V,) weights, (2,) corner vertex indices) instead, one per hole.
+class ContactHole(NamedTuple):
+    """One inner hole's contact band on the source: ``name`` ("mouth", "eye_left", "eye_right", from
+    :func:`warpwave.contacts.face_holes`), ``weights`` (V,) float64, ``corners`` (2,) int64 vertex
+    indices, ``side_a`` / ``side_b`` the two sides' vertex indices (corner to corner)."""
+
+    name: str
+    weights: np.ndarray
+    corners: np.ndarray
+    side_a: np.ndarray
+    side_b: np.ndarray
+
+
+def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTACT_BAND,
+                    plateau: float = CONTACT_PLATEAU, per_hole: bool = False):
+    """(V,) float64 contact weights: 1 within ``plateau * band`` hole widths (edge-path distance, the
+    hole's corner-to-corner width) of each inner hole's boundary (eyes, mouth: the lid and lip
+    contours), falling smoothly (C1 smoothstep) to 0 at ``band`` widths; 0 on a face without inner
+    holes. The outer rim is not a contact. ``per_hole``: a list of :class:`ContactHole` instead, one
+    per hole.
 
     Why: where the source closes a gap (lids in a blink, lips in a press), the two sides of the gap
     move toward each other by exactly the gap; the wavelet retarget turns the base displacements by
@@ -313,6 +349,11 @@ def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTA
     from .contacts import face_holes
     from .mesh import MeshTopology
 
+    if not (np.isfinite(band) and band > 0):
+        raise ValueError(f"band must be a positive number of hole widths, got {band!r}")
+    if not (np.isfinite(plateau) and 0 <= plateau < 1):
+        raise ValueError(f"plateau must be a fraction of the band in [0, 1), got {plateau!r}")
+
     v = np.asarray(vertices, dtype=np.float64)
     topo = MeshTopology.from_faces(faces, v.shape[0])
     a, b = topo.edges[:, 0], topo.edges[:, 1]
@@ -320,12 +361,12 @@ def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTA
     graph = sp.csr_matrix((np.r_[length, length], (np.r_[a, b], np.r_[b, a])), shape=(v.shape[0],) * 2)
     w = np.zeros(v.shape[0])
     holes = []
-    for side_a, side_b in face_holes(v, faces).values():
+    for name, (side_a, side_b) in face_holes(v, faces).items():
         loop = np.unique(np.r_[side_a, side_b])
         width = float(np.linalg.norm(v[side_a[0]] - v[side_a[-1]]))
         reach = band * width
         dist = dijkstra(graph, indices=loop, min_only=True, limit=reach)
-        t = np.clip(1.0 - dist / reach, 0.0, 1.0)
-        holes.append((t * t * (3 - 2 * t), np.array([side_a[0], side_a[-1]])))
-        w = np.maximum(w, holes[-1][0])
+        t = np.clip((1.0 - dist / reach) / (1.0 - plateau), 0.0, 1.0)
+        holes.append(ContactHole(name, t * t * (3 - 2 * t), np.array([side_a[0], side_a[-1]]), side_a, side_b))
+        w = np.maximum(w, holes[-1].weights)
     return holes if per_hole else w
