@@ -4,5 +4,5 @@
 Warp module, so one compile per machine and device). :mod:`warpwave.kernels.fused` holds the fused
 retarget (every stage of a block of frames in one launch; one small Warp module per tile size and
 frames per block, compiled when first launched). The bridge that uploads tables and launches them is
-:mod:`warpwave.warp_backend`.
+:mod:`warpwave.warp_bridge` (public names in :mod:`warpwave.warp_backend`).
 """

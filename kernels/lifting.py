@@ -13,17 +13,24 @@ array and the new vertices of level ``j`` are the columns ``[V_j, V_j + n_j)``; 
 same buffer holds the coefficients in place: coarse at ``[0, V_0)``, level-``j`` details at
 ``[V_j, V_{j+1})``.
 
-Tables (per level ``j``, built once on the host, read-only, shared by all frames):
+Tables (built once on the host, read-only, shared by all frames), passed as ``wp.struct`` arguments
+so that a launch names one table instead of matching a dozen positional arrays:
 
-- prediction ``N^j`` (n_j x V_j) as CSR: ``p_ptr`` (n_j + 1,) int32, ``p_idx`` int32 old-vertex
-  indices in ``[0, V_j)``, ``p_w`` float32 weights. Row ``k`` is the stencil of new vertex ``V_j + k``.
-- update ``alpha^j`` (V_j x n_j) as CSR: ``u_ptr`` (V_j + 1,), ``u_idx`` int32 *local* new-vertex
-  indices in ``[0, n_j)`` (the vertex is ``V_j + u_idx``), ``u_w`` float32. Row ``i`` lists the new
-  vertices that update old vertex ``i``: the transpose of the per-new-vertex update stencil, so the
-  update is a gather, needs no atomics and is deterministic.
-- ``maps`` (V,) mat33: per-coefficient 3x3 retargeting maps ``M_i`` (coarse and detail coefficients,
-  finest-level vertex order). ``map_details == 0`` means the detail maps are the identity (the
-  paper's "global" details) and are never read.
+- :class:`Csr`: one sparse matrix as CSR: ``ptr`` (rows + 1,) int32, ``idx`` int32 column indices,
+  ``w`` float32 weights.
+- :class:`Level`: the tables of level ``j``: ``p`` the prediction ``N^j`` (n_j x V_j; row ``k`` is the
+  stencil of new vertex ``V_j + k``, indices are old vertices in ``[0, V_j)``), ``u`` the update
+  ``alpha^j`` (V_j x n_j; row ``i`` lists the new vertices that update old vertex ``i``, as *local*
+  indices in ``[0, n_j)``: the vertex is ``V_j + idx``), and ``v_old = V_j``. The update is stored as
+  the transpose of the per-new-vertex update stencil, so it is a gather, needs no atomics and is
+  deterministic.
+- :class:`RetargetTables`: what the retarget adds to the plain transform: ``source_neutral`` (V,) vec3
+  (subtracted where a launch's ``has_neutral`` is set), ``maps`` (V,) mat33, the per-coefficient 3x3
+  retargeting maps ``M_i`` (coarse and detail coefficients, finest-level vertex order),
+  ``map_details`` (0: the detail maps are the identity, the paper's "global" details, and are never
+  read), ``target_neutral`` (V,) vec3 (added where ``add_target`` is set) and ``target_residual`` (V,)
+  vec3 (added where ``add_residual`` is set). The plain transform passes one-element stand-ins with
+  every flag off (they are never read).
 
 Launches are 2-D, ``dim=(ceil(F / 4), count)``: one launch per stage per level for a whole batch of
 frames. Thread ``(b, k)`` handles vertex ``k`` of the frame block ``4b .. 4b + 3``
@@ -66,14 +73,41 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})
 
 __all__ = [
-    "FRAMES_PER_THREAD", "analysis_predict", "analysis_update", "analysis_update_map_synthesis",
-    "synthesis_update", "synthesis_predict", "subdivide_predict", "copy_columns", "cast_vec3d",
+    "FRAMES_PER_THREAD", "Csr", "Level", "RetargetTables", "analysis_predict", "analysis_update",
+    "analysis_update_map_synthesis", "synthesis_update", "synthesis_predict", "subdivide_predict", "copy_columns",
+    "cast_vec3d",
 ]
 
 FRAMES_PER_THREAD = 4
 FB = wp.constant(FRAMES_PER_THREAD)
 # Row r: the vec3 of frame r of a thread's frame block.
 Block = wp.types.matrix(shape=(FRAMES_PER_THREAD, 3), dtype=wp.float32)
+
+
+@wp.struct
+class Csr:
+    """One sparse matrix in CSR form: ``ptr`` (rows + 1,) int32, ``idx`` int32, ``w`` float32."""
+    ptr: wp.array(dtype=wp.int32)
+    idx: wp.array(dtype=wp.int32)
+    w: wp.array(dtype=wp.float32)
+
+
+@wp.struct
+class Level:
+    """Tables of level j: prediction ``p`` = N^j (n_j x V_j), update ``u`` = alpha^j (V_j x n_j), V_j."""
+    p: Csr
+    u: Csr
+    v_old: int
+
+
+@wp.struct
+class RetargetTables:
+    """Neutrals and coefficient maps of the retarget (stand-ins for the plain transform)."""
+    source_neutral: wp.array(dtype=wp.vec3)
+    maps: wp.array(dtype=wp.mat33)
+    map_details: int
+    target_neutral: wp.array(dtype=wp.vec3)
+    target_residual: wp.array(dtype=wp.vec3)
 
 
 @wp.func
@@ -85,15 +119,15 @@ def block_frames(block: int, frames: int):
 
 
 @wp.func
-def entries4(idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), e: int, end: int):
-    """CSR entries e .. e + 3 of a row ending at ``end``: (index, weight) x 4; past the end the index
-    is clamped to the row's last entry and the weight is 0 (adds an exact zero)."""
+def entries4(t: Csr, e: int, end: int):
+    """CSR entries e .. e + 3 of a row of ``t`` ending at ``end``: (index, weight) x 4; past the end the
+    index is clamped to the row's last entry and the weight is 0 (adds an exact zero)."""
     last = end - 1
     b = wp.min(e + 1, last)
     c = wp.min(e + 2, last)
     d = wp.min(e + 3, last)
-    return (idx[e], w[e], idx[b], wp.where(e + 1 < end, w[b], 0.0), idx[c], wp.where(e + 2 < end, w[c], 0.0),
-            idx[d], wp.where(e + 3 < end, w[d], 0.0))
+    return (t.idx[e], t.w[e], t.idx[b], wp.where(e + 1 < end, t.w[b], 0.0), t.idx[c],
+            wp.where(e + 2 < end, t.w[c], 0.0), t.idx[d], wp.where(e + 3 < end, t.w[d], 0.0))
 
 
 @wp.func
@@ -113,36 +147,37 @@ def store_block(x: wp.array2d(dtype=wp.vec3), fr: wp.vec4i, nb: int, i: int, b: 
 
 
 @wp.kernel
-def analysis_predict(src: wp.array2d(dtype=wp.vec3), neutral: wp.array(dtype=wp.vec3), has_neutral: int,
-                     dst: wp.array2d(dtype=wp.vec3), p_ptr: wp.array(dtype=wp.int32),
-                     p_idx: wp.array(dtype=wp.int32), p_w: wp.array(dtype=wp.float32), v_old: int):
-    """Details of level j: ``dst[f, V+k] = x[f, V+k] - sum_e p_w[e] x[f, p_idx[e]]`` with
-    ``x = src - neutral`` (``has_neutral``) or ``x = src``. dim = (F/4, n_j); ``V = v_old``.
-    ``src`` may be ``dst`` (reads only old vertices of other threads, writes only its own new one)."""
+def analysis_predict(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), lv: Level,
+                     rt: RetargetTables, has_neutral: int):
+    """Details of level j: ``dst[f, V+k] = x[f, V+k] - sum_e w_e x[f, idx_e]`` over row ``k`` of ``lv.p``
+    with ``x = src - rt.source_neutral`` (``has_neutral``) or ``x = src``. dim = (F/4, n_j);
+    ``V = lv.v_old``. ``src`` may be ``dst`` (reads only old vertices of other threads, writes only its
+    own new one)."""
     block, k = wp.tid()
+    v_old = lv.v_old
     fr = block_frames(block, dst.shape[0])
     nb = wp.min(FB, dst.shape[0] - block * FB)    # real frames in this block
     i = v_old + k
     d = load_block(src, fr, i)
     n = wp.vec3(0.0)
     if has_neutral != 0:
-        n = neutral[i]
+        n = rt.source_neutral[i]
     for r in range(FB):
         if r < nb:
             d[r] = d[r] - n
-    e = p_ptr[k]
-    end = p_ptr[k + 1]
+    e = lv.p.ptr[k]
+    end = lv.p.ptr[k + 1]
     while e < end:
-        ja, wa, jb, wb, jc, wc, jd, wd = entries4(p_idx, p_w, e, end)
+        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.p, e, end)
         na = wp.vec3(0.0)
         nb_ = wp.vec3(0.0)
         nc = wp.vec3(0.0)
         nd = wp.vec3(0.0)
         if has_neutral != 0:
-            na = neutral[ja]
-            nb_ = neutral[jb]
-            nc = neutral[jc]
-            nd = neutral[jd]
+            na = rt.source_neutral[ja]
+            nb_ = rt.source_neutral[jb]
+            nc = rt.source_neutral[jc]
+            nd = rt.source_neutral[jd]
         for r in range(FB):
             if r < nb:
                 f = fr[r]
@@ -153,24 +188,24 @@ def analysis_predict(src: wp.array2d(dtype=wp.vec3), neutral: wp.array(dtype=wp.
 
 
 @wp.kernel
-def analysis_update(src: wp.array2d(dtype=wp.vec3), neutral: wp.array(dtype=wp.vec3), has_neutral: int,
-                    dst: wp.array2d(dtype=wp.vec3), u_ptr: wp.array(dtype=wp.int32),
-                    u_idx: wp.array(dtype=wp.int32), u_w: wp.array(dtype=wp.float32), v_old: int):
-    """Coarse positions of level j: ``dst[f, i] = x[f, i] + sum_e u_w[e] dst[f, V + u_idx[e]]``
-    (details already in ``dst``), ``x`` as in :func:`analysis_predict`. dim = (F/4, V_j)."""
+def analysis_update(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), lv: Level,
+                    rt: RetargetTables, has_neutral: int):
+    """Coarse positions of level j: ``dst[f, i] = x[f, i] + sum_e w_e dst[f, V + idx_e]`` over row ``i``
+    of ``lv.u`` (details already in ``dst``), ``x`` as in :func:`analysis_predict`. dim = (F/4, V_j)."""
     block, i = wp.tid()
+    v_old = lv.v_old
     fr = block_frames(block, dst.shape[0])
     nb = wp.min(FB, dst.shape[0] - block * FB)    # real frames in this block
     c = load_block(src, fr, i)
     if has_neutral != 0:
-        n = neutral[i]
+        n = rt.source_neutral[i]
         for r in range(FB):
             if r < nb:
                 c[r] = c[r] - n
-    e = u_ptr[i]
-    end = u_ptr[i + 1]
+    e = lv.u.ptr[i]
+    end = lv.u.ptr[i + 1]
     while e < end:
-        ja, wa, jb, wb, jc, wc, jd, wd = entries4(u_idx, u_w, e, end)
+        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.u, e, end)
         for r in range(FB):
             if r < nb:
                 f = fr[r]
@@ -181,30 +216,30 @@ def analysis_update(src: wp.array2d(dtype=wp.vec3), neutral: wp.array(dtype=wp.v
 
 
 @wp.kernel
-def analysis_update_map_synthesis(src: wp.array2d(dtype=wp.vec3), neutral: wp.array(dtype=wp.vec3),
-                                  has_neutral: int, dst: wp.array2d(dtype=wp.vec3),
-                                  u_ptr: wp.array(dtype=wp.int32), u_idx: wp.array(dtype=wp.int32),
-                                  u_w: wp.array(dtype=wp.float32), v_old: int,
-                                  maps: wp.array(dtype=wp.mat33), map_details: int,
-                                  target: wp.array(dtype=wp.vec3), add_target: int):
+def analysis_update_map_synthesis(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), lv: Level,
+                                  rt: RetargetTables, has_neutral: int, add_target: int):
     """Level 0 of the retarget: analysis update, coarse map and synthesis update of one base vertex.
 
-    ``c = x[f, i] + sum_e w_e d_e``; ``dst[f, i] = M_i c - sum_e w_e M_(V+k_e) d_e (+ target[i])``
-    with ``d_e = dst[f, V + u_idx[e]]`` the (unmapped) level-0 details. dim = (F/4, V_0)."""
+    ``c = x[f, i] + sum_e w_e d_e``; ``dst[f, i] = M_i c - sum_e w_e M_(V+k_e) d_e (+ T0[i])`` over row
+    ``i`` of ``lv.u``, with ``d_e = dst[f, V + idx_e]`` the (unmapped) level-0 details, ``M`` =
+    ``rt.maps``, ``T0`` = ``rt.target_neutral``. dim = (F/4, V_0)."""
     block, i = wp.tid()
+    v_old = lv.v_old
+    maps = rt.maps
+    map_details = rt.map_details
     fr = block_frames(block, dst.shape[0])
     nb = wp.min(FB, dst.shape[0] - block * FB)    # real frames in this block
     c = load_block(src, fr, i)
     if has_neutral != 0:
-        n = neutral[i]
+        n = rt.source_neutral[i]
         for r in range(FB):
             if r < nb:
                 c[r] = c[r] - n
     back = Block()
-    e = u_ptr[i]
-    end = u_ptr[i + 1]
+    e = lv.u.ptr[i]
+    end = lv.u.ptr[i + 1]
     while e < end:
-        ja, wa, jb, wb, jc, wc, jd, wd = entries4(u_idx, u_w, e, end)
+        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.u, e, end)
         ma = v_old + ja
         mb = v_old + jb
         mc = v_old + jc
@@ -236,7 +271,7 @@ def analysis_update_map_synthesis(src: wp.array2d(dtype=wp.vec3), neutral: wp.ar
     mi = maps[i]
     t = wp.vec3(0.0)
     if add_target != 0:
-        t = target[i]
+        t = rt.target_neutral[i]
     for r in range(FB):
         if r < nb:
             c[r] = mi * c[r] - back[r] + t
@@ -245,26 +280,26 @@ def analysis_update_map_synthesis(src: wp.array2d(dtype=wp.vec3), neutral: wp.ar
 
 @wp.kernel
 def synthesis_update(old_src: wp.array2d(dtype=wp.vec3), coef: wp.array2d(dtype=wp.vec3),
-                     dst: wp.array2d(dtype=wp.vec3), u_ptr: wp.array(dtype=wp.int32),
-                     u_idx: wp.array(dtype=wp.int32), u_w: wp.array(dtype=wp.float32), v_old: int,
-                     maps: wp.array(dtype=wp.mat33), map_details: int,
-                     target: wp.array(dtype=wp.vec3), add_target: int):
-    """Undo the update of level j: ``dst[f, i] = old_src[f, i] - sum_e u_w[e] M d_e (+ target[i])``,
-    ``d_e = coef[f, V + u_idx[e]]`` mapped by its coefficient map if ``map_details``. dim = (F/4, V_j).
-    Any of the three arrays may alias (each thread writes only its own old vertex)."""
+                     dst: wp.array2d(dtype=wp.vec3), lv: Level, rt: RetargetTables, add_target: int):
+    """Undo the update of level j: ``dst[f, i] = old_src[f, i] - sum_e w_e M d_e (+ T0[i])`` over row
+    ``i`` of ``lv.u``, ``d_e = coef[f, V + idx_e]`` mapped by its coefficient map if
+    ``rt.map_details``, ``T0`` = ``rt.target_neutral``. dim = (F/4, V_j). Any of the three arrays may
+    alias (each thread writes only its own old vertex)."""
     block, i = wp.tid()
+    v_old = lv.v_old
+    maps = rt.maps
     fr = block_frames(block, dst.shape[0])
     nb = wp.min(FB, dst.shape[0] - block * FB)    # real frames in this block
     c = load_block(old_src, fr, i)
-    e = u_ptr[i]
-    end = u_ptr[i + 1]
+    e = lv.u.ptr[i]
+    end = lv.u.ptr[i + 1]
     while e < end:
-        ja, wa, jb, wb, jc, wc, jd, wd = entries4(u_idx, u_w, e, end)
+        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.u, e, end)
         ma = v_old + ja
         mb = v_old + jb
         mc = v_old + jc
         md = v_old + jd
-        if map_details == 0:
+        if rt.map_details == 0:
             for r in range(FB):
                 if r < nb:
                     f = fr[r]
@@ -281,7 +316,7 @@ def synthesis_update(old_src: wp.array2d(dtype=wp.vec3), coef: wp.array2d(dtype=
                         - wd * (xd * coef[f, md])
         e = e + 4
     if add_target != 0:
-        t = target[i]
+        t = rt.target_neutral[i]
         for r in range(FB):
             if r < nb:
                 c[r] = c[r] + t
@@ -289,31 +324,30 @@ def synthesis_update(old_src: wp.array2d(dtype=wp.vec3), coef: wp.array2d(dtype=
 
 
 @wp.kernel
-def synthesis_predict(coef: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3),
-                      p_ptr: wp.array(dtype=wp.int32), p_idx: wp.array(dtype=wp.int32),
-                      p_w: wp.array(dtype=wp.float32), v_old: int, maps: wp.array(dtype=wp.mat33),
-                      map_details: int, residual: wp.array(dtype=wp.vec3), add_residual: int):
-    """New vertices of level j+1: ``dst[f, V+k] = sum_e p_w[e] dst[f, p_idx[e]] + M d (+ residual[V+k])``
-    with ``d = coef[f, V+k]``. dim = (F/4, n_j). ``coef`` may be ``dst`` (same element, same thread)."""
+def synthesis_predict(coef: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), lv: Level,
+                      rt: RetargetTables, add_residual: int):
+    """New vertices of level j+1: ``dst[f, V+k] = sum_e w_e dst[f, idx_e] + M d (+ r[V+k])`` over row
+    ``k`` of ``lv.p``, with ``d = coef[f, V+k]``, ``M`` mapped if ``rt.map_details``, ``r`` =
+    ``rt.target_residual``. dim = (F/4, n_j). ``coef`` may be ``dst`` (same element, same thread)."""
     block, k = wp.tid()
     fr = block_frames(block, dst.shape[0])
     nb = wp.min(FB, dst.shape[0] - block * FB)    # real frames in this block
-    i = v_old + k
+    i = lv.v_old + k
     x = load_block(coef, fr, i)
-    if map_details != 0:
-        mi = maps[i]
+    if rt.map_details != 0:
+        mi = rt.maps[i]
         for r in range(FB):
             if r < nb:
                 x[r] = mi * x[r]
     if add_residual != 0:
-        t = residual[i]
+        t = rt.target_residual[i]
         for r in range(FB):
             if r < nb:
                 x[r] = x[r] + t
-    e = p_ptr[k]
-    end = p_ptr[k + 1]
+    e = lv.p.ptr[k]
+    end = lv.p.ptr[k + 1]
     while e < end:
-        ja, wa, jb, wb, jc, wc, jd, wd = entries4(p_idx, p_w, e, end)
+        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.p, e, end)
         for r in range(FB):
             if r < nb:
                 f = fr[r]
@@ -323,24 +357,23 @@ def synthesis_predict(coef: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.
 
 
 @wp.kernel
-def subdivide_predict(dst: wp.array2d(dtype=wp.vec3), p_ptr: wp.array(dtype=wp.int32),
-                      p_idx: wp.array(dtype=wp.int32), p_w: wp.array(dtype=wp.float32), v_old: int):
-    """Butterfly subdivision step (synthesis with zero details): ``dst[f, V+k] = (N dst[f, :V])_k``.
-    dim = (F/4, n_j)."""
+def subdivide_predict(dst: wp.array2d(dtype=wp.vec3), lv: Level):
+    """Butterfly subdivision step (synthesis with zero details): ``dst[f, V+k] = (N dst[f, :V])_k`` with
+    ``N = lv.p``, ``V = lv.v_old``. dim = (F/4, n_j)."""
     block, k = wp.tid()
     fr = block_frames(block, dst.shape[0])
     nb = wp.min(FB, dst.shape[0] - block * FB)    # real frames in this block
     x = Block()
-    e = p_ptr[k]
-    end = p_ptr[k + 1]
+    e = lv.p.ptr[k]
+    end = lv.p.ptr[k + 1]
     while e < end:
-        ja, wa, jb, wb, jc, wc, jd, wd = entries4(p_idx, p_w, e, end)
+        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.p, e, end)
         for r in range(FB):
             if r < nb:
                 f = fr[r]
                 x[r] = x[r] + wa * dst[f, ja] + wb * dst[f, jb] + wc * dst[f, jc] + wd * dst[f, jd]
         e = e + 4
-    store_block(dst, fr, nb, v_old + k, x)
+    store_block(dst, fr, nb, lv.v_old + k, x)
 
 
 @wp.kernel

@@ -37,3 +37,15 @@ def test_a_plain_checkout_imports_the_kernels():
     assert out.returncode == 0, out.stderr
     init, lifting = out.stdout.split()
     assert Path(init) == root / "kernels" / "__init__.py" and Path(lifting) == root / "kernels" / "lifting.py"
+
+
+def test_a_checkout_uses_its_own_kernels():
+    """Imported from a checkout (no ``warpwave/kernels`` folder), ``warpwave.kernels`` is that checkout's
+    top-level kernels/ folder, even where an editable install of another checkout is on the path."""
+    from pathlib import Path
+
+    import warpwave.kernels
+    root = Path(warpwave.__file__).resolve().parents[1]
+    if (root / "warpwave" / "kernels").is_dir():
+        return                                   # an installed wheel: kernels/ is inside the package
+    assert Path(warpwave.kernels.__file__).resolve() == root / "kernels" / "__init__.py"

@@ -23,6 +23,7 @@ import warp as wp
 from warpwave import Hierarchy
 from warpwave.kernels import lifting as K
 from warpwave.warp_backend import (WarpRetargetPipeline, WarpSubdivision, WarpWavelets, resolve_device)
+from warpwave.warp_bridge.launch import kernel_inputs
 
 import stage_errors
 
@@ -170,6 +171,16 @@ def _wp(x, device):
     return wp.array(np.asarray(x, dtype=np.float32), dtype=wp.vec3, device=device)
 
 
+def _rt(device, maps=None, map_details=0, target=None):
+    """The kernels' RetargetTables: ``maps``, ``target`` (as target neutral) or one-element stand-ins."""
+    nb = wp.zeros(1, dtype=wp.vec3, device=device)
+    t = K.RetargetTables()
+    t.source_neutral, t.target_neutral, t.target_residual = nb, nb if target is None else target, nb
+    t.maps = wp.zeros(1, dtype=wp.mat33, device=device) if maps is None else maps
+    t.map_details = map_details
+    return t
+
+
 @pytest.mark.parametrize("F", [1, 5])
 def test_stage_kernels_equal_oracle(tables, device, F):
     """Each kernel on one level (frame blocks of 4: F = 5 ends in a partial block)."""
@@ -180,34 +191,34 @@ def test_stage_kernels_equal_oracle(tables, device, F):
         V, V1 = s[j], s[j + 1]
         X = rng.normal(size=(F, V1, 3))
         X32 = X.astype(np.float32).astype(np.float64)        # the oracle sees the rounded input
-        nb = wp.zeros(1, dtype=wp.vec3, device=device)
-        nm = wp.zeros(1, dtype=wp.mat33, device=device)
+        rt, t = _rt(device), lv.table
         bound = tol(X)
 
-        def run(kernel, count, *inputs):
-            wp.launch(kernel, dim=(-(-F // K.FRAMES_PER_THREAD), count), inputs=list(inputs), device=device)
+        def run(kernel, count, **named):
+            wp.launch(kernel, dim=(-(-F // K.FRAMES_PER_THREAD), count), inputs=kernel_inputs(kernel, **named),
+                      device=device)
 
         # prediction: d = new - N old
         buf = _wp(X, device)
-        run(K.analysis_predict, lv.n_new, buf, nb, 0, buf, *lv.p, V)
+        run(K.analysis_predict, lv.n_new, src=buf, dst=buf, lv=t, rt=rt, has_neutral=0)
         d_ref = X32[:, V:] - apply_sparse(N[j], X32[:, :V])
         assert_close(buf.numpy()[:, V:], d_ref, bound, f"analysis_predict level {j}")
         # update: old += alpha d (d taken from the buffer as the kernel sees it)
         got_d = buf.numpy().astype(np.float64)
-        run(K.analysis_update, V, buf, nb, 0, buf, *lv.u, V)
+        run(K.analysis_update, V, src=buf, dst=buf, lv=t, rt=rt, has_neutral=0)
         assert_close(buf.numpy()[:, :V], X32[:, :V] + apply_sparse(A[j], got_d[:, V:]), bound,
                      f"analysis_update level {j}")
         # synthesis update and prediction on the same coefficients
         C = _wp(X, device)
-        run(K.synthesis_update, V, C, C, C, *lv.u, V, nm, 0, nb, 0)
+        run(K.synthesis_update, V, old_src=C, coef=C, dst=C, lv=t, rt=rt, add_target=0)
         old_ref = X32[:, :V] - apply_sparse(A[j], X32[:, V:])
         assert_close(C.numpy()[:, :V], old_ref, bound, f"synthesis_update level {j}")
         old = C.numpy().astype(np.float64)[:, :V]
-        run(K.synthesis_predict, lv.n_new, C, C, *lv.p, V, nm, 0, nb, 0)
+        run(K.synthesis_predict, lv.n_new, coef=C, dst=C, lv=t, rt=rt, add_residual=0)
         assert_close(C.numpy()[:, V:], apply_sparse(N[j], old) + X32[:, V:], bound, f"synthesis_predict level {j}")
         # subdivision step
         P = _wp(X, device)
-        run(K.subdivide_predict, lv.n_new, P, *lv.p, V)
+        run(K.subdivide_predict, lv.n_new, dst=P, lv=t)
         assert_close(P.numpy()[:, V:], apply_sparse(N[j], X32[:, :V]), bound, f"subdivide_predict level {j}")
         assert np.array_equal(P.numpy()[:, :V], X.astype(np.float32)[:, :V])
 
@@ -224,9 +235,10 @@ def test_fused_level0_kernel_equals_oracle(tables, device):
     T0 = rng.normal(size=(s[-1], 3))
     buf = _wp(X, device)
     wmaps = wp.array(maps.astype(np.float32), dtype=wp.mat33, device=device)
-    nb = wp.zeros(1, dtype=wp.vec3, device=device)
+    rt = _rt(device, wmaps, 1, _wp(T0, device))
     wp.launch(K.analysis_update_map_synthesis, dim=(1, V),
-              inputs=[buf, nb, 0, buf, *lv.u, V, wmaps, 1, _wp(T0, device), 1], device=device)
+              inputs=kernel_inputs(K.analysis_update_map_synthesis, src=buf, dst=buf, lv=lv.table, rt=rt,
+                                   has_neutral=0, add_target=1), device=device)
     d = X32[:, V:s[1]]
     c = np.einsum("vab,fvb->fva", maps[:V], X32[:, :V] + apply_sparse(A[0], d))
     ref = c - apply_sparse(A[0], np.einsum("vab,fvb->fva", maps[V:s[1]], d)) + T0[:V]

@@ -10,23 +10,28 @@ __version__ = "0.1.0"
 
 def _kernels_from_checkout() -> None:
     """Make ``warpwave.kernels`` the top-level ``kernels/`` folder when warpwave is imported from a
-    plain checkout on ``PYTHONPATH``. An install maps that folder to ``warpwave.kernels`` through
-    ``package-dir`` (pyproject.toml); a checkout has no ``warpwave/kernels``, so without this the Warp
-    bridge could not import its kernels. Only the package is registered here; its modules (which
-    import Warp) still load on first use."""
+    checkout (on ``PYTHONPATH``, or an editable install of it). A wheel ships that folder as
+    ``warpwave/kernels`` (``package-dir`` in pyproject.toml) and needs nothing here; a checkout has no
+    ``warpwave/kernels``, so without this the Warp bridge could not import its kernels. The checkout's
+    own folder wins over whatever an installed finder would give: with another checkout installed in
+    editable mode, that finder maps ``warpwave.kernels`` to the other checkout's kernels, which would
+    not match this checkout's bridge. Only the package is registered here; its modules (which import
+    Warp) still load on first use."""
     import importlib.util
     import sys
     from pathlib import Path
 
     name = __name__ + ".kernels"
-    folder = Path(__file__).resolve().parent.parent / "kernels"
-    if name in sys.modules or not (folder / "__init__.py").is_file() or importlib.util.find_spec(name):
+    here = Path(__file__).resolve().parent
+    folder = here.parent / "kernels"
+    if name in sys.modules or (here / "kernels").is_dir() or not (folder / "__init__.py").is_file():
         return
     spec = importlib.util.spec_from_file_location(name, folder / "__init__.py",
                                                   submodule_search_locations=[str(folder)])
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
+    globals()["kernels"] = module           # as the import system binds a subpackage it loads
 
 
 _kernels_from_checkout()

@@ -1,0 +1,203 @@
+"""The pieces of the Warp bridge (warpwave.warp_bridge) on their own: the one level schedule, launches
+by argument name, each array adapter's checks and conversions (with a copy in place of the kernels),
+and the multi-launch retarget on the remeshed ICT face against the float64 reference.
+
+The end-to-end numbers are checked in tests/test_warp_backend.py, tests/test_fused.py and
+tests/test_backend_dispatch.py; this file pins down the structure they run through.
+"""
+import inspect
+
+import numpy as np
+import pytest
+import warp as wp
+
+from warpwave.kernels import lifting as K
+from warpwave.warp_bridge import schedule
+from warpwave.warp_bridge.adapters import Adapters
+from warpwave.warp_bridge.launch import kernel_inputs, resolve_device
+from warpwave.warp_bridge.schedule import INPUT, WORK, Step
+
+from test_warp_backend import assert_close, tol
+
+# -------------------------------------------------------------------------------------------------
+# the level schedule
+
+
+def _names(steps):
+    return [(s.kernel, s.level) for s in steps]
+
+
+def test_plain_analysis_goes_finest_to_coarsest_and_synthesis_back():
+    a, s = schedule.analysis([False] * 3), schedule.synthesis([False] * 3)
+    assert _names(a) == [("analysis_predict", 2), ("analysis_update", 2), ("analysis_predict", 1),
+                         ("analysis_update", 1), ("analysis_predict", 0), ("analysis_update", 0)]
+    assert _names(s) == [("synthesis_update", 0), ("synthesis_predict", 0), ("synthesis_update", 1),
+                         ("synthesis_predict", 1), ("synthesis_update", 2), ("synthesis_predict", 2)]
+    # the finest analysis level reads the input, the rest the work buffer; synthesis reads the
+    # coefficients from the input and level 0's old vertices from it too
+    assert [st.source for st in a] == [INPUT, INPUT] + [WORK] * 4
+    assert [st.source for st in s] == [INPUT] + [WORK] * 5
+    assert all(st.coefficients == INPUT for st in s)
+    assert not any(st.neutral or st.target for st in a + s)
+
+
+def test_lazy_levels_skip_updates_that_do_nothing():
+    a, s = schedule.analysis([True] * 3), schedule.synthesis([True] * 3)
+    # the update that reads the input still runs (it moves the old vertices into the work buffer)
+    assert _names(a) == [("analysis_predict", 2), ("analysis_update", 2), ("analysis_predict", 1),
+                         ("analysis_predict", 0)]
+    assert _names(s) == [("synthesis_update", 0), ("synthesis_predict", 0), ("synthesis_predict", 1),
+                         ("synthesis_predict", 2)]
+    assert _names(schedule.analysis([False, True, False])) == [
+        ("analysis_predict", 2), ("analysis_update", 2), ("analysis_predict", 1), ("analysis_predict", 0),
+        ("analysis_update", 0)]
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_retarget_is_analysis_level0_step_then_synthesis(n):
+    steps = schedule.retarget([False] * n)
+    assert len(steps) == 4 * n - 1                      # 2n analysis + 2n - 1 synthesis launches
+    k = steps.index(Step("analysis_update_map_synthesis", 0, INPUT if n == 1 else WORK, neutral=n == 1,
+                         target=n == 1))
+    assert k == 2 * n - 1 and steps[:k + 1] == schedule.analysis([False] * n, retarget=True)
+    ana, syn = steps[:k + 1], steps[k + 1:]
+    assert [st.level for st in ana] == sorted((st.level for st in ana), reverse=True)
+    assert [st.level for st in syn] == sorted(st.level for st in syn)
+    assert ("synthesis_update", 0) not in _names(syn)     # folded into the level-0 step
+    assert all(st.coefficients == WORK and st.source == WORK for st in syn)   # in place in the output
+    # the neutral is subtracted where the input is read, the target added on the finest synthesis level
+    assert [st.neutral for st in steps] == [st.source == INPUT for st in steps]
+    assert [(st.kernel, st.level) for st in steps if st.target] == (
+        [("analysis_update_map_synthesis", 0), ("synthesis_predict", 0)] if n == 1
+        else [("synthesis_update", n - 1), ("synthesis_predict", n - 1)])
+
+
+def test_lazy_retarget_keeps_the_target_on_the_finest_level():
+    steps = schedule.retarget([True] * 3)
+    assert _names(steps) == [("analysis_predict", 2), ("analysis_update", 2), ("analysis_predict", 1),
+                             ("analysis_predict", 0), ("analysis_update_map_synthesis", 0),
+                             ("synthesis_predict", 0), ("synthesis_predict", 1), ("synthesis_update", 2),
+                             ("synthesis_predict", 2)]
+
+
+def test_every_step_names_a_kernel_and_its_thread_count():
+    for steps in (schedule.retarget([False, True]), schedule.analysis([False]), schedule.synthesis([True])):
+        for st in steps:
+            assert st.kernel in schedule.KERNELS and isinstance(getattr(K, st.kernel), wp.Kernel)
+            assert st.over_new_vertices == (st.kernel in ("analysis_predict", "synthesis_predict"))
+
+
+# -------------------------------------------------------------------------------------------------
+# launches by name
+
+
+def test_kernel_inputs_follow_the_kernel_signature():
+    names = list(inspect.signature(K.synthesis_update.func).parameters)
+    got = kernel_inputs(K.synthesis_update, **{n: i for i, n in enumerate(reversed(names))})
+    assert got == [len(names) - 1 - i for i in range(len(names))]
+    with pytest.raises(TypeError, match=r"missing arguments \['add_target'\], unknown arguments \['flag'\]"):
+        kernel_inputs(K.synthesis_update, **{n: 0 for n in names[:-1]}, flag=1)
+
+
+# -------------------------------------------------------------------------------------------------
+# array adapters, with a copy in place of the kernels
+
+
+V = 10
+
+
+def _copy(src, dst, record=None, slot=0):
+    wp.copy(dst, src)
+
+
+@pytest.fixture
+def adapters(device):
+    dev = resolve_device(device)
+    return Adapters(dev, cpu_threads=2, max_chunk_bytes=3 * 12 * V, device_chunk_frames=2)   # 3-frame chunks
+
+
+def _frames(f=7):
+    return np.random.default_rng(1).normal(size=(f, V, 3))
+
+
+def test_host_adapter_round_trip_and_checks(adapters):
+    x = _frames()
+    assert np.array_equal(adapters.apply(x, V, V, "X", _copy), x.astype(np.float32))        # float64, chunked
+    assert np.array_equal(adapters.apply(x[2], V, V, "X", _copy), x[2].astype(np.float32))
+    assert adapters.apply(x[:0], V, V, "X", _copy).shape == (0, V, 3)
+    out = np.zeros((7, V, 3), np.float32)
+    assert adapters.apply(x, V, V, "X", _copy, out=out) is out and np.array_equal(out, x.astype(np.float32))
+    with pytest.raises(ValueError, match=rf"X must have shape \(F, {V}, 3\) or \({V}, 3\), got \(7, {V + 1}, 3\)"):
+        adapters.apply(np.zeros((7, V + 1, 3)), V, V, "X", _copy)
+    with pytest.raises(ValueError, match="X must be a float array, got dtype complex128"):
+        adapters.apply(np.zeros((V, 3), complex), V, V, "X", _copy)
+    with pytest.raises(ValueError, match="out must be a writeable C-contiguous float32 array"):
+        adapters.apply(x, V, V, "X", _copy, out=np.zeros((7, V, 3)))
+    with pytest.raises(ValueError, match="out must be a contiguous warp cpu array"):
+        adapters.apply(x, V, V, "X", _copy, out=wp.zeros((7, V), dtype=wp.int32, device="cpu"))
+
+
+def test_warp_and_dlpack_adapter_keep_the_style(adapters):
+    x = _frames(5).astype(np.float32)
+    dev = adapters.device
+    vec = wp.array(x, dtype=wp.vec3, device=dev)
+    got = adapters.apply(vec, V, V, "X", _copy)
+    assert isinstance(got, wp.array) and got.dtype == wp.vec3 and got.shape == (5, V)
+    assert np.array_equal(got.numpy(), x)
+    flt = adapters.apply(wp.array(x[1], dtype=wp.float32, device=dev), V, V, "X", _copy)
+    assert flt.dtype == wp.float32 and flt.shape == (V, 3) and np.array_equal(flt.numpy(), x[1])
+    dbl = adapters.apply(wp.array(x.astype(np.float64), dtype=wp.vec3d, device=dev), V, V, "X", _copy)
+    assert dbl.dtype == wp.vec3 and np.array_equal(dbl.numpy(), x)
+
+    class Producer:
+        def __init__(self, a):
+            self.a = a
+
+        def __dlpack__(self, **kw):
+            return self.a.__dlpack__(**kw)
+
+        def __dlpack_device__(self):
+            return self.a.__dlpack_device__()
+
+    assert np.array_equal(adapters.apply(Producer(vec), V, V, "X", _copy).numpy(), x)
+    with pytest.raises(ValueError, match=rf"X must have shape \(F, {V}\) or \({V},\) of vec3"):
+        adapters.apply(wp.zeros((2, V + 1), dtype=wp.vec3, device=dev), V, V, "X", _copy)
+    with pytest.raises(ValueError, match="X must be a warp array of vec3 or float"):
+        adapters.apply(wp.zeros((2, V, 3), dtype=wp.int32, device=dev), V, V, "X", _copy)
+    with pytest.raises(ValueError, match=r"X: float arrays of shape \(F, V, 3\) must be contiguous"):
+        adapters.apply(wp.zeros((4, V, 3), dtype=wp.float32, device=dev)[::2], V, V, "X", _copy)
+    with pytest.raises(ValueError, match="out= takes host arrays"):
+        adapters.apply(Producer(vec), V, V, "X", _copy, out=np.zeros((5, V, 3), np.float32))
+
+
+def test_torch_adapter(adapters):
+    torch = pytest.importorskip("torch")
+    x = _frames(3).astype(np.float32)
+    t = torch.as_tensor(x)
+    got = adapters.apply(t, V, V, "X", _copy)
+    assert isinstance(got, torch.Tensor) and got.device == t.device and np.array_equal(got.numpy(), x)
+    with pytest.raises(ValueError, match=rf"X must have shape \(F, {V}, 3\)"):
+        adapters.apply(t[:, :-1], V, V, "X", _copy)
+
+
+# -------------------------------------------------------------------------------------------------
+# the multi-launch retarget at face scale
+
+
+@pytest.mark.parametrize("details,lifting", [("local", "lounsbery"), ("global", "lazy")])
+def test_multi_launch_retarget_on_the_real_face(ict, ict_remesh3, device, details, lifting):
+    """The schedule-driven multi-launch kernels (kernel="multi"; "auto" takes the fused one on cpu) on
+    the remeshed ICT face (3 levels, 8,966 vertices, lazy levels included) against the float64 path."""
+    from warpwave import Retargeter
+    from warpwave.warp_backend import WarpRetargetPipeline
+    rm, v = ict_remesh3, ict["neutral"]
+    target = rm.sample(v + 2.5 * (ict["identity000"] - v))
+    frames = rm.sample(np.stack([ict[e] for e in ("smile", "jawOpen", "blink", "neutral")]))
+    ref_rt = Retargeter(rm.hierarchy, rm.vertices, target, details=details, lifting=lifting)
+    p = WarpRetargetPipeline.from_plan(ref_rt.plan, device=device, kernel="multi")
+    assert p.fused is None
+    assert (len(p._steps) < 11) if lifting == "lazy" else (len(p._steps) == 11)     # 4n - 1 launches, n = 3
+    out = p.retarget(frames)
+    assert_close(out, ref_rt.retarget(frames), tol(frames - rm.vertices, rm.vertices, target),
+                 f"retarget multi-launch real face {details}")
+    assert np.array_equal(p.preview(frames[1]), out[1])

@@ -1,0 +1,144 @@
+"""The fused retarget kernel's side of the bridge (:mod:`warpwave.kernels.fused`): its tables (all
+levels in one :class:`~warpwave.kernels.fused.FusedTables` struct), the choice between it and the
+multi-launch kernels, and its launch."""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import scipy.sparse as sp
+import warp as wp
+
+from ..checks import check_int
+from .launch import kernel_inputs
+from .tables import upload_csr
+
+try:        # the fused kernels need Warp's tile API (tile_scatter_masked, block_dim); older Warp: multi
+    from ..kernels import fused as FK
+except (AttributeError, TypeError, ImportError):      # pragma: no cover - depends on the Warp version
+    FK = None
+
+
+def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, device) -> "FK.FusedTables":
+    """All levels' tables in one :class:`~warpwave.kernels.fused.FusedTables` (global vertex indices)."""
+    n = len(prediction)
+    wide = [sp.csr_matrix((N.data, N.indices, N.indptr), shape=(N.shape[0], sizes[-1])) for N in prediction]
+    p_ptr, p_idx, p_w = upload_csr(sp.vstack(wide, format="csr"), device)   # old-vertex columns are global
+    u_off, u_nnz, ptrs, idx, w = [], [], [np.zeros(1, np.int64)], [], []
+    rows = 0
+    for j, a in enumerate(update):
+        u_off.append(rows)
+        u_nnz.append(a.nnz)
+        ptrs.append(a.indptr[1:].astype(np.int64) + sum(len(i) for i in idx))
+        idx.append(a.indices.astype(np.int64) + sizes[j])           # local new-vertex -> global vertex
+        w.append(a.data)
+        rows += a.shape[0]
+    u_idx = np.concatenate(idx) if sum(u_nnz) else np.zeros(1)
+    u_w = np.concatenate(w) if sum(u_nnz) else np.zeros(1)
+    t = FK.FusedTables()
+    t.sizes = wp.array(np.asarray(sizes, np.int32), dtype=wp.int32, device=device)
+    t.p_ptr, t.p_idx, t.p_w = p_ptr, p_idx, p_w
+    t.u_off = wp.array(np.asarray(u_off, np.int32), dtype=wp.int32, device=device)
+    t.u_nnz = wp.array(np.asarray(u_nnz, np.int32), dtype=wp.int32, device=device)
+    t.u_ptr = wp.array(np.concatenate(ptrs).astype(np.int32), dtype=wp.int32, device=device)
+    t.u_idx = wp.array(u_idx.astype(np.int32), dtype=wp.int32, device=device)
+    t.u_w = wp.array(u_w.astype(np.float32), dtype=wp.float32, device=device)
+    t.maps, t.map_details, t.s0, t.t0, t.num_levels = maps, int(map_details), s0, t0, n
+    return t
+
+
+KERNEL_CHOICES = ("auto", "fused", "multi")
+# Block shapes of the fused kernel (frames per block, threads per block) per device kind. cpu: one lane
+# per block (Warp's CPU tile semantics), four frames for independent accumulators.
+# cuda: 3 frames, 256 threads, the fastest fused variant measured on an H100 (paper scale, F = 100k:
+# 59.5 ms against 78.5 ms for 1 frame x 256 threads; bench/results/cuda-h100-2026-12-15-fused.json).
+FUSED_DEFAULTS = {"cpu": (8, 1), "cuda": (3, 256)}
+# Threads of the one block that runs a preview frame on CUDA.
+PREVIEW_BLOCK_DIM = 1024
+
+
+class FusedChoice:
+    """The fused kernel a pipeline runs: tile capacity ("cpu": a scratch row per thread), frames per block, threads
+    per block."""
+
+    def __init__(self, capacity, frames_per_block: int, block_dim: int):
+        self.capacity, self.frames_per_block, self.block_dim = capacity, frames_per_block, block_dim
+        self.kernel = FK.retarget_kernel(capacity, frames_per_block)
+        self._scratch = {}           # cpu: thread id -> its (1, V_n) row of the frame-block type
+        self._lock = threading.Lock()
+
+    def scratch(self, vn: int, device) -> wp.array:
+        """The calling thread's scratch row (cpu form): launches from several threads at once (the
+        bridge's ``cpu_threads``, or a caller's own threads) never share one. Made on first use."""
+        key = threading.get_ident()
+        with self._lock:
+            row = self._scratch.get(key)
+            if row is None:
+                row = self._scratch[key] = wp.zeros((1, vn), dtype=FK.block_type(self.frames_per_block),
+                                                    device=device)
+        return row
+
+    def __repr__(self) -> str:
+        return (f"fused(capacity={self.capacity}, frames_per_block={self.frames_per_block}, "
+                f"block_dim={self.block_dim})")
+
+
+def choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim) -> FusedChoice | None:
+    """The fused kernel where a frame block fits the device's shared memory per block, else None (the
+    multi-launch kernels). ``auto``: on cpu always (a scratch row, no size limit); on CUDA the smallest
+    tile capacity >= ``vn`` with the most frames per block, up to the default, that fit.
+    ``kernel="fused"`` raises ValueError where it does not fit; ``"multi"`` returns None."""
+    if kernel == "multi":
+        return None
+    if FK is None:
+        if kernel == "fused":
+            raise ValueError(f"the fused kernel needs a newer warp-lang (tile API), got {wp.__version__}")
+        return None
+    fpb_default, bd_default = FUSED_DEFAULTS["cpu" if device.is_cpu else "cuda"]
+    if frames_per_block is not None and frames_per_block not in FK.FRAMES_PER_BLOCK:
+        raise ValueError(f"frames_per_block must be one of {FK.FRAMES_PER_BLOCK}, got {frames_per_block!r}")
+    bd = bd_default if block_dim is None else block_dim
+    bd = check_int("block_dim", bd, 1, 1024)
+    if device.is_cpu:
+        return FusedChoice("cpu", frames_per_block or fpb_default, 1)
+    if kernel == "auto":
+        # Measured on an H100 (bench/results/cuda-h100-2026-12-15-fused.json, paper scale): the fused
+        # kernel is no faster than the multi-launch ones in batch (59.5 ms at best against 61.0 ms for
+        # 100k frames, 7.1% against 6.9% of the copy floor) and slower in preview (136 us against 104 us
+        # host in / host out), so "auto" keeps the multi-launch kernels on CUDA; kernel="fused" asks.
+        return None
+    limit = int(device.max_shared_memory_per_block)
+    if frames_per_block is not None and bd > FK.MAX_BLOCK_DIM[frames_per_block]:
+        raise ValueError(f"block_dim must be at most {FK.MAX_BLOCK_DIM[frames_per_block]} with "
+                         f"frames_per_block={frames_per_block} on CUDA, got {bd}")
+    caps = [c for c in FK.CAPACITIES if c >= vn]
+    tries = [frames_per_block] if frames_per_block is not None else list(range(fpb_default, 0, -1))
+    for fpb in tries:
+        if caps and FK.tile_bytes(caps[0], fpb) <= limit:
+            return FusedChoice(caps[0], fpb, int(min(bd, FK.MAX_BLOCK_DIM[fpb])))
+    if kernel == "fused":
+        fpb = tries[-1]
+        raise ValueError(f"the fused kernel does not fit: {vn} vertices x {fpb} frames x 12 B of shared memory "
+                         f"per block (tiles hold at most {FK.CAPACITIES[-1]} vertices; {device} allows {limit} B "
+                         f"per block); use kernel='auto' or 'multi'")
+    return None
+
+
+
+def enqueue_fused(fz: FusedChoice, tables, src, dst, device, record: list | None = None):
+    """One launch of the fused kernel ``fz`` on frames ``src`` (F, V_n) -> ``dst`` (F, V_n), one block per
+    ``frames_per_block`` frames; ``record``: a list that gets the recorded command instead."""
+    f = src.shape[0]
+    if f == 0:
+        return
+    blocks = -(-f // fz.frames_per_block)
+    if device.is_cpu:
+        vn = dst.shape[1]
+        cmd = wp.launch(fz.kernel, dim=blocks, inputs=kernel_inputs(fz.kernel, src=src, dst=dst, tb=tables,
+                                                                    scratch=fz.scratch(vn, device), slot=0),
+                        device=device, record_cmd=record is not None)
+    else:
+        cmd = wp.launch_tiled(fz.kernel, dim=[blocks], inputs=kernel_inputs(fz.kernel, src=src, dst=dst, tb=tables),
+                              block_dim=fz.block_dim, device=device, record_cmd=record is not None)
+    if record is not None:
+        record.append(cmd)

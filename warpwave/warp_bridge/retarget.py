@@ -1,0 +1,156 @@
+"""Front end of the retarget: :class:`WarpRetargetPipeline`, ``T = T0 + synthesize(M . analyze(S - S0))``
+batched (fused or multi-launch kernels) and a low-latency one-frame preview."""
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..checks import check_int
+from . import schedule
+from .arrays import array_kind, frames_shape, real_array
+from .fused import (KERNEL_CHOICES, PREVIEW_BLOCK_DIM, FusedChoice, choose_fused, enqueue_fused,
+                    fused_tables)
+from .graphs import PreviewGraphs
+from .runner import DEFAULT_MAX_CHUNK_BYTES, _Runner
+from .tables import retarget_tables, vec3_table
+
+
+class WarpRetargetPipeline(_Runner):
+    """The whole retarget ``T = T0 + synthesize(M . analyze(S - S0))`` on a Warp device (float32).
+
+    prediction, update : per-level N^j (n_j, V_j) and alpha^j (V_j, n_j) sparse matrices.
+    coefficient_maps : (V_n, 3, 3) (or (V_0, 3, 3): base maps only) float maps ``c'_i = M_i c_i`` of
+        every coefficient in finest-level vertex order (coarse at [0, V_0), details after).
+    source_neutral, target_neutral : (V_n, 3) float.
+    details_identity_from : maps of coefficients ``i >= details_identity_from`` are the identity and
+        are not applied (``RetargetPlan.identity_from``: V_0 for global details, V_n for local).
+        None: V_0 if ``coefficient_maps`` has V_0 rows, else V_n (all maps applied).
+    device, cpu_threads, max_chunk_bytes, device_chunk_frames : as :class:`WarpWavelets`.
+    kernel : "auto" (default) | "fused" | "multi". "fused": one launch per chunk
+        (:mod:`warpwave.kernels.fused`, a block of frames per thread block, held in shared memory on
+        CUDA); "multi": the multi-launch kernels (:mod:`warpwave.kernels.lifting`): 2n analysis + 2n
+        synthesis - 1 launches for n levels, fewer with lazy lifting. "auto" takes the fused kernel on
+        cpu (measured 2x the multi-launch kernels there) and the multi-launch kernels on CUDA (the fused
+        one, where a frame block fits the shared memory per block, up to 19,200 vertices for one frame on
+        an H100, measured no faster there: see :func:`~.fused.choose_fused`); :attr:`fused` says which (None:
+        multi-launch).
+    frames_per_block, block_dim : the fused kernel's frames per block (1, 2, 3, 4 or 8) and threads
+        per block (CUDA); default: 8 frames, one lane on cpu; 3 frames, 256 threads on CUDA. A preview
+        frame on CUDA runs in one block of :data:`~.fused.PREVIEW_BLOCK_DIM` threads.
+    """
+
+    def __init__(self, prediction, update, coefficient_maps, source_neutral, target_neutral, device=None,
+                 details_identity_from: int | None = None, *, cpu_threads: int | None = None,
+                 max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES, device_chunk_frames: int | None = None,
+                 kernel: str = "auto", frames_per_block: int | None = None, block_dim: int | None = None):
+        super().__init__(prediction, update, device, cpu_threads, max_chunk_bytes, device_chunk_frames)
+        if kernel not in KERNEL_CHOICES:
+            raise ValueError(f"kernel must be one of {KERNEL_CHOICES}, got {kernel!r}")
+        v0, vn = self.sizes[0], self.num_vertices()
+        maps = np.asarray(coefficient_maps, dtype=np.float64)
+        if maps.ndim != 3 or maps.shape[1:] != (3, 3) or maps.shape[0] not in (v0, vn):
+            raise ValueError(f"coefficient_maps must have shape ({vn}, 3, 3) or ({v0}, 3, 3), got {maps.shape}")
+        if not np.all(np.isfinite(maps)):
+            raise ValueError("coefficient_maps has non-finite values")
+        k = (v0 if maps.shape[0] == v0 else vn) if details_identity_from is None else details_identity_from
+        k = check_int("details_identity_from", k, v0, maps.shape[0])
+        full = np.broadcast_to(np.eye(3), (vn, 3, 3)).copy()
+        full[:k] = maps[:k]
+        self.map_details = int(k > v0)
+        self.maps = wp.array(full.astype(np.float32), dtype=wp.mat33, device=self.device)
+        s0 = np.asarray(source_neutral, dtype=np.float64)
+        t0 = np.asarray(target_neutral, dtype=np.float64)
+        self.source_neutral = vec3_table(s0, vn, "source_neutral", self.device)
+        self.target_neutral = vec3_table(t0, vn, "target_neutral", self.device)
+        # Residual of the target neutral at the finest level, r = T0_new - N T0_old, in float64, so the
+        # last prediction can gather absolute positions (T0 + E) and stay exact in real arithmetic.
+        top = self.sizes[-2]
+        resid = np.zeros((vn, 3))
+        resid[top:] = t0[top:] - self.prediction[-1] @ t0[:top]
+        self.target_residual = wp.array(resid.astype(np.float32), dtype=wp.vec3, device=self.device)
+        self._tables = retarget_tables(self.device, self.source_neutral, self.maps, self.map_details,
+                                       self.target_neutral, self.target_residual)
+        self._steps = schedule.retarget(self._lazy)
+        self._preview = PreviewGraphs(self.device, vn, self._enqueue_preview)
+        self.fused = choose_fused(self.device, vn, kernel, frames_per_block, block_dim)
+        self._fused_tables = None
+        if self.fused is not None:
+            self._fused_tables = fused_tables(self.prediction, self.update, self.sizes, self.maps, self.map_details,
+                                              self.source_neutral, self.target_neutral, self.device)
+            # a preview frame: one frame per block (no idle rows); on CUDA all its work in one block
+            self._preview_fused = FusedChoice(self.fused.capacity, 1, 1 if self.device.is_cpu else PREVIEW_BLOCK_DIM)
+            for fz in (self.fused, self._preview_fused):
+                wp.load_module(fz.kernel.module, device=self.device)
+
+    @classmethod
+    def from_plan(cls, plan, device=None, **kwargs) -> "WarpRetargetPipeline":
+        """From a :class:`warpwave.retarget.RetargetPlan`."""
+        return cls(plan.prediction, plan.update, plan.coefficient_maps, plan.source_neutral,
+                   plan.target_neutral, device=device, details_identity_from=plan.identity_from, **kwargs)
+
+    def _enqueue(self, src, dst, record, slot: int = 0):
+        """Launches of one chunk: source frames ``src`` (c, V_n) -> target frames ``dst`` (c, V_n): one
+        fused launch (:attr:`fused`) or the multi-launch sequence. ``slot``: the cpu worker's index."""
+        if self.fused is not None:
+            self._enqueue_fused(src, dst, record, slot)
+        else:
+            self._enqueue_multi(src, dst, record)
+
+    def _enqueue_preview(self, src, dst, record):
+        """The launches of one preview frame: the fused kernel with one frame per block (on CUDA with
+        :data:`~.fused.PREVIEW_BLOCK_DIM` threads in its one block: the whole frame's work in one CTA)."""
+        if self.fused is not None:
+            self._enqueue_fused(src, dst, record, 0, self._preview_fused)
+        else:
+            self._enqueue(src, dst, record)
+
+    def _enqueue_fused(self, src, dst, record, slot: int = 0, fz: FusedChoice | None = None):
+        """One launch, one block per ``frames_per_block`` frames (:mod:`warpwave.kernels.fused`)."""
+        enqueue_fused(fz or self.fused, self._fused_tables, src, dst, self.device, record)
+
+    def _enqueue_multi(self, src, dst, record, slot: int = 0):
+        """The multi-launch sequence (:func:`.schedule.retarget`, :mod:`warpwave.kernels.lifting`); the
+        coefficients live in ``dst`` in between (the whole transform runs in place in the output)."""
+        self._run_steps(self._steps, src, dst, self._tables, record)
+
+    def retarget(self, source_frames, out=None):
+        """Source frames (V_n, 3) / (F, V_n, 3) -> target frames of the same shape, float32, same kind.
+
+        out : for host input (NumPy, or a warp cpu array), the float32 C-contiguous host array of the
+            result's shape to write into (NumPy, or a warp cpu array of vec3 / float32; returned). A
+            pinned warp cpu array (``wp.empty(..., device="cpu", pinned=True)``, see
+            :meth:`pinned_frames`) is written by DMA without staging; so is a pinned float32 input read.
+        """
+        v = self.num_vertices()
+        return self._apply(source_frames, v, v, "source_frames", self._enqueue, out)
+
+    def pinned_frames(self, frames: int) -> wp.array:
+        """A new (frames, V_n) vec3 host array in pinned (page-locked) memory when the pipeline runs on
+        CUDA (plain host memory on cpu), for :meth:`retarget` input or ``out=``; ``.numpy()`` is its
+        (frames, V_n, 3) float32 view."""
+        return wp.empty((frames, self.num_vertices()), dtype=wp.vec3, device="cpu", pinned=self.device.is_cuda)
+
+    # -- preview ----------------------------------------------------------------------------------
+    def preview(self, frame):
+        """One frame with minimal latency: preallocated buffers reused; on CUDA the whole launch
+        sequence (and, for host arrays, the copies through pinned memory) is one CUDA graph captured
+        on the first call and replayed (:mod:`.graphs`). Returns a new array of the input's kind; the
+        result equals ``retarget(frame)``. Host (NumPy) frames wait for the result; device frames do not."""
+        v = self.num_vertices()
+        kind = array_kind(frame)
+        if kind != "numpy":
+            if kind == "dlpack":
+                frame = wp.from_dlpack(frame)
+            shape = tuple(frame.shape)
+            if kind in ("warp", "dlpack") and frame.dtype in (wp.vec3, wp.vec3d):
+                shape = shape + (3,)
+            if shape != (v, 3):
+                raise ValueError(f"frame must have shape ({v}, 3), got {shape}")
+            if self.device.is_cpu:
+                return self.retarget(frame)
+            return self._apply(frame, v, v, "frame", self._preview.device_step())
+        x = real_array(frame, "frame")
+        _, single = frames_shape(x.shape, v, "frame")
+        if not single:
+            raise ValueError(f"frame must have shape ({v}, 3), got {x.shape}")
+        return self._preview.run_host(x)
