@@ -44,11 +44,10 @@ def test_lids_close_like_the_reference(table):
 
 
 def test_max_error_at_or_below_deformation_transfer(table):
-    """The worst vertex: at or below deformation transfer's on these targets. Measured (default
-    ``frames="region"``): 0.084 vs 0.104 (identity001 x2) and 0.140 vs 0.148 (identity002 x2); the
-    paper's principal point frames gave 0.098 and 0.204 (bench/quality.py). The full table's one miss,
-    identity000 x2 (0.111 vs 0.110, from ``s = 0.911`` that ICT's identity-independent deltas do not
-    apply), is reported by bench/quality.py, not hidden here."""
+    """The worst vertex: at or below deformation transfer's on these targets. Measured (defaults:
+    ``frames="region"``, the contact plateau): 0.066 vs 0.104 (identity001 x2) and 0.131 vs 0.148
+    (identity002 x2); the paper's principal point frames with the first contact band gave 0.098 and
+    0.204 (bench/quality.py, which has all 8 targets: at or below DT on each)."""
     _, summ = table
     for ident in (1, 2):
         by = {s["method"]: s for s in summ if s["identity"] == ident}
