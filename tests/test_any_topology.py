@@ -113,8 +113,8 @@ def test_real_face_of_another_topology(ict, lps, tmp_path):
     # measured 55% and 103% at these margins, so it is printed, not asserted).
     assert gaps["mouth"][1] > 1.2 * gaps["mouth"][0]
     # The scan's own inner-lip contour (its landmarks 60-67 and the points between them): jaw open parts
-    # it by about 7.5x (measured 0.026 -> 0.19; the source's opening times s is 0.28 more). Its own lid
-    # contours (36-41, 42-47) close to 64% / 67% of their neutral gap in the blink (measured), so the
+    # it by about 8x (measured 0.026 -> 0.20; the source's opening times s is 0.28 more). Its own lid
+    # contours (36-41, 42-47) close to 62% / 55% of their neutral gap in the blink (measured), so the
     # issue's 30% is not met and not asserted.
     _, _, lm = lee_perry_smith()
 
@@ -129,9 +129,10 @@ def test_real_face_of_another_topology(ict, lps, tmp_path):
     assert gaps["mouth"][2] < 1.05 * gaps["mouth"][0]            # a blink does not open the mouth
     flips = _flipped(tv, out, tf)
     print("flipped faces per pose", flips.tolist(), "of", len(tf))
-    # Measured 0 / 242 / 68 (1.37% at jaw open: the contact band stretches the closed mouth seam; 0.26%
-    # with contacts=False). The 1% is not met at jaw open; this bound guards regressions.
-    assert np.all(flips < 0.015 * len(tf))
+    # The bound: under 1% flipped. Measured 0 / 43 / 66 of 17,672 (0.24% / 0.37%) since local
+    # details and the residual turn with the region rotation field; with per-vertex edge frames of the
+    # fitted fine mesh, which is crumpled at the closed mouth (up to 175 degrees), 242 / 68.
+    assert np.all(flips < 0.01 * len(tf))
     write_animation(tmp_path / "lps.pc2", out.astype(np.float32))
     back = read_animation(tmp_path / "lps.pc2")
     assert back.shape == (3, len(tv), 3)

@@ -126,7 +126,7 @@ class FaceRetargeter:
         self.residual_maps = None
         if self.retargeter.details_mode == "local":
             self.residual_maps = _residual_maps(source.hierarchy, self._fine_x0, self._fine_y0, target.T,
-                                                self.scale)
+                                                self.scale, self.retargeter.plan.fine_rotations)
         self.contact_weights = self.contact_maps = None
         if contacts and self.source_faces is not None:
             self._contact_band()
@@ -280,18 +280,23 @@ def _same_topology_target(source, target_vertices):
                   source.face_under, source.quality, faces=getattr(source, "faces", None))
 
 
-def _residual_maps(h, fine_source, fine_target, T, scale: float) -> np.ndarray:
+def _residual_maps(h, fine_source, fine_target, T, scale: float, fine_rotations=None) -> np.ndarray:
     """(V_t, 3, 3) maps ``s R_t R_s^T`` of the residual for local details.
 
+    ``fine_rotations`` (Vn, 3, 3), the region rotation field of ``frames="region"``
+    (:func:`warpwave.retarget.support_rotations`), gives the frame change per fine vertex; without it
     ``R`` are edge-tangent frames (normal, tangent toward the first one-ring neighbour) of the two fine
-    neutral meshes, which share connectivity, so the frames agree by construction; each target vertex
-    takes the frame of the fine vertex that carries the largest weight in its row of ``T_t`` (the
+    neutral meshes, which share connectivity, so the frames agree by construction. Each target vertex
+    takes the map of the fine vertex that carries the largest weight in its row of ``T_t`` (the
     residual is a per-vertex detail, like the finest wavelet coefficients that local details map
     through per-vertex frames, docs/design.md §5)."""
-    topo = h.topology(h.levels)
-    reference = topo.ring[topo.ring_ptr[:-1]].astype(np.int64)
-    fs, ft = paired_frames(fine_source, fine_target, topo.faces, reference, mode="edge")
-    maps = scale * np.einsum("vab,vcb->vac", ft.frames, fs.frames)
+    if fine_rotations is not None:
+        maps = scale * fine_rotations
+    else:
+        topo = h.topology(h.levels)
+        reference = topo.ring[topo.ring_ptr[:-1]].astype(np.int64)
+        fs, ft = paired_frames(fine_source, fine_target, topo.faces, reference, mode="edge")
+        maps = scale * np.einsum("vab,vcb->vac", ft.frames, fs.frames)
     T = sp.csr_matrix(T)
     rows = np.repeat(np.arange(T.shape[0]), np.diff(T.indptr))
     order = np.lexsort((-np.abs(T.data), rows))           # per row, the largest weight first

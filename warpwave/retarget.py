@@ -72,6 +72,8 @@ class RetargetPlan:
     fallback0 : (V0,) bool, base vertices that use the edge frame on both faces, or None.
     transform : the :class:`~warpwave.WaveletTransform` whose filters ``prediction`` / ``update`` are
         (the reference path runs its column-layout lifting), or None.
+    fine_rotations : (Vn, 3, 3) the frame change of ``frames="region"`` at every finest-level vertex
+        (:func:`support_rotations`), or None for point frames.
     """
 
     prediction: list
@@ -85,6 +87,7 @@ class RetargetPlan:
     target_frames0: np.ndarray | None = None
     fallback0: np.ndarray | None = None
     transform: WaveletTransform | None = field(default=None, repr=False, compare=False)
+    fine_rotations: np.ndarray | None = field(default=None, repr=False, compare=False)
 
 
 def base_area(vertices0: np.ndarray, faces0: np.ndarray) -> float:
@@ -133,31 +136,36 @@ def build_plan(hierarchy: Hierarchy, source_neutral, target_neutral, *, scale="l
     # Point frames ("principal", "edge"; the region mode's detail frames are edge frames).
     point_mode = "edge" if frames == "region" else frames
     src0, tgt0 = level_frames(h, src_levels[0], tgt_levels[0], 0, point_mode, max_twist=twist)
+    fine_rotations = None
     if frames == "region":
         # The frame change of each base vertex is the rotation of the region its displacement moves
         # (its scaling function's support), not of two point frames; the target frame is reported as
         # that rotation of the source frame, so maps stay s R_T R_S^T.
-        rotation = support_rotations(transform, s0, t0)
+        rotation, fine_rotations = support_rotations(transform, s0, t0, field=True)
         tgt0 = tgt0._replace(frames=np.einsum("vab,vbc->vac", rotation, src0.frames))
     maps[:v0] = s * np.einsum("vab,vcb->vac", tgt0.frames, src0.frames)
     identity_from = v0
     if details == "local":
-        for j in range(h.levels):
-            lo, hi = h.num_vertices(j), h.num_vertices(j + 1)
-            fs, ft = level_frames(h, src_levels[j + 1], tgt_levels[j + 1], j + 1, point_mode, lo,
-                                  max_twist=twist)
-            maps[lo:hi] = s * np.einsum("vab,vcb->vac", ft.frames, fs.frames)
+        if fine_rotations is not None:
+            # Details turn with the rotation field of the regions they sit in.
+            maps[v0:] = s * fine_rotations[v0:]
+        else:
+            for j in range(h.levels):
+                lo, hi = h.num_vertices(j), h.num_vertices(j + 1)
+                fs, ft = level_frames(h, src_levels[j + 1], tgt_levels[j + 1], j + 1, point_mode, lo,
+                                      max_twist=twist)
+                maps[lo:hi] = s * np.einsum("vab,vcb->vac", ft.frames, fs.frames)
         identity_from = vn
     return RetargetPlan(
         prediction=[transform.prediction(j) for j in range(h.levels)],
         update=[transform.update(j) for j in range(h.levels)],
         coefficient_maps=maps, identity_from=identity_from, source_neutral=s0, target_neutral=t0,
         scale=s, source_frames0=src0.frames, target_frames0=tgt0.frames, fallback0=src0.fallback.copy(),
-        transform=transform)
+        transform=transform, fine_rotations=fine_rotations)
 
 
 def support_rotations(transform: WaveletTransform, source: np.ndarray, target: np.ndarray, *,
-                      block: int = 64) -> np.ndarray:
+                      block: int = 64, field: bool = False):
     """(V0, 3, 3) float64 rotations ``R_i`` that best carry each base vertex's region of the source
     onto the target's (``frames="region"``).
 
@@ -173,13 +181,20 @@ def support_rotations(transform: WaveletTransform, source: np.ndarray, target: n
     tangent) it follows local features that differ between faces (on ICT identities up to 9.7-18
     degrees at 1x/2x), and turns the whole region's motion with them, which the region's own fit does
     not (2.4-10.5 degrees; docs/design.md §4). Equal faces give the identity exactly (to rounding).
-    ``block`` scaling functions are synthesized at a time (memory ``Vn * block`` floats)."""
+    ``block`` scaling functions are synthesized at a time (memory ``Vn * block`` floats).
+
+    field : also return the (Vn, 3, 3) rotation field at every finest-level vertex: the nearest
+        rotation (polar factor) to ``sum_i |phi_i(v)| R_i / sum_i |phi_i(v)|``, the base rotations
+        blended by the same weights. Local details and the residual turn with it: a per-vertex frame
+        of a fitted fine mesh turns by up to 175 degrees where that mesh is crumpled (the Lee Perry-Smith
+        scan's closed mouth: 290 of its contact-band vertices over 45 degrees), the field does not."""
     h = transform.hierarchy
     v0, vn = h.num_vertices(0), h.num_vertices()
     x = np.asarray(source, dtype=np.float64)
     y = np.asarray(target, dtype=np.float64)
     outer = (x[:, :, None] * y[:, None, :]).reshape(vn, 9)           # x_v y_v^T per vertex
     out = np.empty((v0, 3, 3))
+    blend = np.zeros((vn, 9)) if field else None
     for a in range(0, v0, block):
         b = min(v0, a + block)
         w = np.zeros((vn, b - a))
@@ -194,7 +209,20 @@ def support_rotations(transform: WaveletTransform, source: np.ndarray, target: n
         d[d == 0] = 1.0
         vt[:, 2, :] *= d[:, None]
         out[a:b] = np.einsum("kba,kcb->kac", vt, u)                   # V diag(1, 1, d) U^T
-    return out
+        if field:
+            blend += w @ out[a:b].reshape(-1, 9)
+    if not field:
+        return out
+    return out, _nearest_rotations(blend.reshape(vn, 3, 3))
+
+
+def _nearest_rotations(m: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) the nearest rotation to each matrix (its polar factor, a reflection excluded)."""
+    u, _, vt = np.linalg.svd(m)
+    d = np.sign(np.linalg.det(u @ vt))
+    d[d == 0] = 1.0
+    u[:, :, 2] *= d[:, None]
+    return u @ vt
 
 
 def _scale_factor(scale, area_s: float, area_t: float) -> float:
@@ -280,7 +308,8 @@ class Retargeter:
         ratio ``area_T / area_S``; or a positive float used as given.
     frames : how the frame change ``R_T R_S^T`` of eq. 4-5 is measured. "region" (default): at each
         base vertex, the rotation that best carries the support of its scaling function from source to
-        target (:func:`support_rotations`), local detail frames as for "edge"; "principal" (the paper:
+        target (:func:`support_rotations`), local details turned by the blend of those rotations at
+        each vertex; "principal" (the paper:
         normal and Taubin principal directions, made consistent, edge-tangent fallback near umbilics);
         "edge" (normal and the tangent toward the canonical neighbour).
     details : "global" (the paper: detail displacements copied unchanged, in world axes) or "local"
