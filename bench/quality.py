@@ -6,7 +6,7 @@ For each target ``neutral + k (identity_i - neutral)`` (k in ``--factors``) and 
 in :data:`POSES` (those the bundled ICT shapes can build), the source pose on the generic neutral is
 retargeted by
 
-- ``warpwave``: ``Remesh.retargeter`` with its defaults (residual level on, principal frames, global
+- ``warpwave``: ``Remesh.retargeter`` with its defaults (residual level and contact band on, region frames, global
   details, ``scale="length"``),
 - ``warpwave-nores``: the same with ``residual=False`` (the paper's map alone),
 - ``DT``: :class:`warpwave.baselines.DeformationTransfer` (Sumner & Popovic, uniform weights),

@@ -3,7 +3,7 @@
 ICT expressions are identity-independent deltas, so "target neutral + the same delta" is the model's
 own transfer: a sanity reference, not ground truth. The wavelet method rotates base displacements with
 the local frames and rescales them, so it differs from the delta copy by the frame rotations between
-the faces; we assert it stays close everywhere. Measured (3 levels, default base, principal frames,
+the faces; we assert it stays close everywhere. Measured (3 levels, default base, the then-default principal frames,
 global details, max_twist 10): mean error 0.3-0.7% and max 4-13% of the expression's largest
 displacement for identities 0 and 1; 2.5x exaggerated identities: mean 0.7-1.7%, max 9-28% (the max
 sits at mouth-corner boundary vertices, where the base frames of the two faces turn by up to 24 deg).

@@ -382,7 +382,7 @@ def test_retargeter_warp_backend_equals_scipy(device, details):
 
 @pytest.mark.parametrize("details", ["global", "local"])
 def test_retargeter_warp_backend_on_the_real_face(ict, ict_remesh3, device, details):
-    """The whole Retargeter on the remeshed ICT face (3 levels, 8,966 vertices, principal frames), six
+    """The whole Retargeter on the remeshed ICT face (3 levels, 8,966 vertices, default region frames), six
     expressions onto the 2.5x identity000 face: warp (float32) against scipy (float64), batch and preview."""
     from warpwave import Retargeter
     rm, v = ict_remesh3, ict["neutral"]

@@ -21,7 +21,8 @@ linear reference exists for it, so it has no error table); ``exaggerated`` = neu
 identity001 + (4, -2, 1) cm, retargeted with local details (global details keep world axes and do not
 turn with the face; the report gives both). Each target is retargeted with several options (see
 :func:`make_targets`) and the report lists them all; the first is written. The written runs use the
-library's default principal frames (the paper's); the report also gives edge frames. Principal axes
+library's default region frames (docs/design.md §4); the report also gives the paper's principal frames
+and edge frames. Principal axes
 can turn between two faces at a base vertex where the curvatures are close (seen once on a 266-face
 base of the exaggerated face: 55 degrees at one vertex, doubling the mean error) — the Retargeter's
 ``max_twist`` check now sends such vertices to the edge frame on both faces, and the two modes come
