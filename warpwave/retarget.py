@@ -133,7 +133,7 @@ def build_plan(hierarchy: Hierarchy, source_neutral, target_neutral, *, scale="l
 
     maps = np.broadcast_to(np.eye(3), (vn, 3, 3)).copy()
     v0 = h.num_vertices(0)
-    # Point frames ("principal", "edge"; the region mode's detail frames are edge frames).
+    # Point frames ("principal", "edge"; the region mode reports edge frames at the base vertices).
     point_mode = "edge" if frames == "region" else frames
     src0, tgt0 = level_frames(h, src_levels[0], tgt_levels[0], 0, point_mode, max_twist=twist)
     fine_rotations = None
