@@ -21,11 +21,11 @@ POSES = ("jawOpen", "blink", "mouthSmile_L", "browInnerUp_L")
 #   within 1.5x: the band now closes the same-topology target's lids almost exactly (blink mean 0.081 ->
 #   0.042), the other topology's less (0.100 -> 0.076 open, 0.130 -> 0.129 closed), its lid margins
 #   being corresponded to 2-3 mm;
-# - max: 0.99x-1.88x except jaw open, open (4.7x: one lower-lip vertex beside the mouth corner moves like
-#   the upper lip) and blink (7.8x / 8.9x: a lid margin vertex; the same-topology max is 0.016).
-# Matching target vertices only to fine faces that agree with their normal brought jaw open to 1.47x
-# but made the Lee Perry-Smith lips part 2.4x instead of 8.7x, so it was not kept. The bounds here
-# guard against regressions only; they are not the target.
+# - max: 0.99x-1.88x except blink (7.8x / 8.9x: lid vertices whose correspondence is 0.9 mm off, times
+#   the blink's steep gradient; the same-topology max is 0.016). Jaw open, open variant: 1.69x (4.7x
+#   before target vertices beside the target's own holes matched by normal too: a lower-lip vertex by
+#   the mouth corner followed the upper lip).
+# The bounds here guard against regressions only; they are not the target.
 MEAN_RATIO = 2.2
 MAX_RATIO = 10.0
 
@@ -74,6 +74,10 @@ def test_ground_truth_within_bounds_of_the_same_topology(variant, ict, ict_remes
               f"({bmx[k]:.3f}, x{mx[k] / bmx[k]:.2f}), flipped {flips[k]} (reference {ref_flips[k]})")
     assert np.all(m <= MEAN_RATIO * bm)
     assert np.all(mx <= MAX_RATIO * bmx)
+    # Beside the target's own mouth hole the lips match by normal too (correspondence/__init__.py):
+    # jaw open's worst vertex 1.69x, was 4.7x (a lower-lip vertex that followed the upper lip).
+    jaw = POSES.index("jawOpen")
+    assert mx[jaw] <= 2.0 * bmx[jaw]
     assert np.all(flips <= ref_flips + 0.005 * len(tf))
 
 

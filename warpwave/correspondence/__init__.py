@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..mesh import validate_vertices
-from .closest import SurfaceQuery, barycentric
+from .closest import SurfaceQuery, barycentric, vertex_normals
 from .fit import FitOptions, nicp, similarity
 from .holes import harmonic_fill, inside_source_holes
 from .landmarks import MIN_LANDMARKS, LandmarkPairs, resolve_pairs
@@ -142,7 +142,22 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     # Target vertices on the fitted fine mesh (T) and on the source's own surface (source_map).
     fq = SurfaceQuery(vertices_out, ff)
     skin_ids = target.skin_index
-    tface, _, tbary, tdist = fq.closest(target.vertices[skin_ids])
+    p_skin = target.vertices[skin_ids]
+    tface, _, tbary, tdist = fq.closest(p_skin)
+    # Beside a hole the target has too (its own lips, its own lids), the two sides are separate sheets
+    # that can lie closer to the other side's fine faces where the source's lips press into each other
+    # (re-triangulated 2x identity000, jaw open: a lower-lip vertex by the mouth corner followed the upper
+    # lip, 0.50 of the largest displacement off); there the closest fine face that agrees with the
+    # vertex normal (within 90 degrees) is taken when it is at most a target median edge farther. Not
+    # on a closed target's surface, where the seam's normals say nothing of the side (measured on the
+    # Lee Perry-Smith scan: its lips then part 2.4x at jaw open instead of 7.9x).
+    near = _near_inner_holes(target.topology, HOLE_SIDE_RINGS)
+    if near.any():
+        nface, _, nbary, ndist = fq.closest(p_skin[near], vertex_normals(target.vertices, target.skin)[skin_ids][near],
+                                            min_cos=0.0)
+        take = (nface >= 0) & (nface != tface[near]) & (ndist <= tdist[near] + target.median_edge)
+        ids = np.flatnonzero(near)[take]
+        tface[ids], tbary[ids], tdist[ids] = nface[take], nbary[take], ndist[take]
     d0, width = blend_start * target.diagonal, blend_width * target.diagonal
     reach_skin = reach_weight(tdist, d0, width)
     reach = np.zeros(len(target.vertices))
@@ -181,6 +196,27 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     rm.hole_filled = hole_filled
     rm.landmarks = pairs
     return rm
+
+
+# Target vertices within this many edges of one of the target's own inner holes match by normal too.
+HOLE_SIDE_RINGS = 3
+
+
+def _near_inner_holes(topo, rings: int) -> np.ndarray:
+    """(n,) bool: vertices within ``rings`` edges of an inner boundary loop of ``topo`` (not the largest
+    loop, the outer rim)."""
+    from scipy.sparse.csgraph import dijkstra
+
+    loops = topo.boundary_loops
+    n = topo.num_vertices
+    if len(loops) < 2:
+        return np.zeros(n, dtype=bool)
+    outer = int(np.argmax([len(lp) for lp in loops]))
+    inner = np.concatenate([lp for k, lp in enumerate(loops) if k != outer])
+    e = np.asarray(topo.edges)
+    adj = sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
+    hops = dijkstra(adj, indices=inner, min_only=True, unweighted=True, limit=rings + 0.5)
+    return np.isfinite(hops)
 
 
 def _inner_rim_vertices(h) -> np.ndarray:
