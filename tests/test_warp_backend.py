@@ -26,6 +26,7 @@ from warpwave.warp_backend import (WarpRetargetPipeline, WarpSubdivision, WarpWa
 from warpwave.warp_bridge.launch import kernel_inputs
 
 import stage_errors
+from dlpack_producer import DLPackProducer
 
 EPS32 = float(np.finfo(np.float32).eps)
 REL = 1e-5
@@ -420,17 +421,7 @@ def test_warp_arrays_stay_on_device(tables, device):
     pv = p.preview(wp.array(S[2].astype(np.float32), dtype=wp.vec3, device=device))
     assert isinstance(pv, wp.array) and np.array_equal(pv.numpy(), ref[2])
     # a generic DLPack producer comes back as a warp array
-    class Producer:
-        def __init__(self, a):
-            self.a = a
-
-        def __dlpack__(self, **kw):
-            return self.a.__dlpack__(**kw)
-
-        def __dlpack_device__(self):
-            return self.a.__dlpack_device__()
-
-    got = p.retarget(Producer(vec))
+    got = p.retarget(DLPackProducer(vec))
     assert isinstance(got, wp.array) and np.array_equal(got.numpy(), ref)
     # wavelets and subdivision keep the kind too
     ww = WarpWavelets(N, A, device=device)

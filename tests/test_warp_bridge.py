@@ -17,6 +17,7 @@ from warpwave.warp_bridge.adapters import Adapters
 from warpwave.warp_bridge.launch import kernel_inputs, resolve_device
 from warpwave.warp_bridge.schedule import INPUT, WORK, Step
 
+from dlpack_producer import DLPackProducer
 from test_warp_backend import assert_close, tol
 
 # -------------------------------------------------------------------------------------------------
@@ -149,17 +150,7 @@ def test_warp_and_dlpack_adapter_keep_the_style(adapters):
     dbl = adapters.apply(wp.array(x.astype(np.float64), dtype=wp.vec3d, device=dev), V, V, "X", _copy)
     assert dbl.dtype == wp.vec3 and np.array_equal(dbl.numpy(), x)
 
-    class Producer:
-        def __init__(self, a):
-            self.a = a
-
-        def __dlpack__(self, **kw):
-            return self.a.__dlpack__(**kw)
-
-        def __dlpack_device__(self):
-            return self.a.__dlpack_device__()
-
-    assert np.array_equal(adapters.apply(Producer(vec), V, V, "X", _copy).numpy(), x)
+    assert np.array_equal(adapters.apply(DLPackProducer(vec), V, V, "X", _copy).numpy(), x)
     with pytest.raises(ValueError, match=rf"X must have shape \(F, {V}\) or \({V},\) of vec3"):
         adapters.apply(wp.zeros((2, V + 1), dtype=wp.vec3, device=dev), V, V, "X", _copy)
     with pytest.raises(ValueError, match="X must be a warp array of vec3 or float"):
@@ -167,7 +158,7 @@ def test_warp_and_dlpack_adapter_keep_the_style(adapters):
     with pytest.raises(ValueError, match=r"X: float arrays of shape \(F, V, 3\) must be contiguous"):
         adapters.apply(wp.zeros((4, V, 3), dtype=wp.float32, device=dev)[::2], V, V, "X", _copy)
     with pytest.raises(ValueError, match="out= takes host arrays"):
-        adapters.apply(Producer(vec), V, V, "X", _copy, out=np.zeros((5, V, 3), np.float32))
+        adapters.apply(DLPackProducer(vec), V, V, "X", _copy, out=np.zeros((5, V, 3), np.float32))
 
 
 def test_torch_adapter(adapters):

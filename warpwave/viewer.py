@@ -29,10 +29,11 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .retarget import FRAME_MODES
+
 __all__ = ["view", "demo_inputs", "Viewer", "LivePlayer", "ViewTarget", "PlanOptions", "error_colors",
            "viser_available"]
 
-from .retarget import FRAME_MODES as FRAMES_MODES  # noqa: E402
 DETAILS_MODES = ("global", "local")
 ERROR_MODES = ("off", "delta transfer", "reference")
 
@@ -62,8 +63,8 @@ class PlanOptions:
                 raise ValueError(f"scale must be 'length', 'area' or a positive number, got {self.scale!r}")
         elif isinstance(self.scale, bool) or not (np.isfinite(float(self.scale)) and float(self.scale) > 0):
             raise ValueError(f"scale must be 'length', 'area' or a positive number, got {self.scale!r}")
-        if self.frames not in FRAMES_MODES:
-            raise ValueError(f"frames must be one of {FRAMES_MODES}, got {self.frames!r}")
+        if self.frames not in FRAME_MODES:
+            raise ValueError(f"frames must be one of {FRAME_MODES}, got {self.frames!r}")
         if self.details not in DETAILS_MODES:
             raise ValueError(f"details must be one of {DETAILS_MODES}, got {self.details!r}")
 
@@ -414,7 +415,7 @@ class Viewer:
             self.gui_scale = gui.add_dropdown("scale", ("length", "area", "number"), initial_value=scale_mode)
             self.gui_scale_value = gui.add_number("scale s", initial_value=float(p.scales[0]), min=1e-3,
                                                   max=1e3, step=0.01, disabled=scale_mode != "number")
-            self.gui_frames = gui.add_dropdown("frames", FRAMES_MODES, initial_value=o.frames)
+            self.gui_frames = gui.add_dropdown("frames", FRAME_MODES, initial_value=o.frames)
             self.gui_details = gui.add_dropdown("details", DETAILS_MODES, initial_value=o.details)
         with gui.add_folder("Error overlay"):
             modes = ERROR_MODES if any(t.reference is not None for t in p.targets) else ERROR_MODES[:2]
