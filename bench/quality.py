@@ -14,8 +14,9 @@ retargeted by
 and compared with ICT's own linear model, ``target + delta`` (ICT's expression deltas are identity
 independent, so that is the model's transfer; it is a reference, not a capture). Per pose: mean and
 max relative error (mean|e| / mean|d|, max|e| / max|d|), the lid and lip gaps (median distance between
-the two sides of each hole, :mod:`warpwave.contacts`) against the reference's, and self-intersecting
-faces against the reference's own count.
+the two sides of each hole, :mod:`warpwave.contacts`) against the reference's, at the holes' boundaries
+and at the lid margin (:data:`MARGIN_RING`), and self-intersecting faces against the reference's own
+count.
 
 Prints a table and writes ``bench/out/quality.json``.
 """
@@ -54,6 +55,11 @@ POSES = {
     "cheek_puff": {"cheekPuff_L": 1, "cheekPuff_R": 1},
 }
 METHODS = ("warpwave", "warpwave-nores", "DT")
+# The lid margin: ICT's lid landmarks (mp68_36-47) lie this many edge rings out from its eye holes, whose
+# boundary rolls into the eye socket. A blink closes the lids there to 10-14% of their opening on the
+# reference (to 62-74% at the hole boundary), so the margin gap relative to the reference's is a ratio of
+# two small numbers; the summary also gives the difference as a fraction of the neutral opening.
+MARGIN_RING = 2
 
 
 def pose_frames(neutral: np.ndarray) -> tuple[list[str], np.ndarray]:
@@ -79,6 +85,7 @@ def study(remesh, identities=(0, 1, 2, 3), factors=(1.0, 2.0), intersections=Tru
     names, frames = pose_frames(v)
     delta = frames - v[None]
     holes = face_holes(v, f)
+    margins = {h: s for h, s in face_holes(v, f, ring=MARGIN_RING).items() if h != "mouth"}
     rows = []
     for i in identities:
         ident = ict_face(f"identity{i:03d}")[0]
@@ -93,9 +100,12 @@ def study(remesh, identities=(0, 1, 2, 3), factors=(1.0, 2.0), intersections=Tru
             ref_int = [self_intersecting_faces(x, f).size for x in ref] if intersections else [None] * len(names)
             gaps_ref = {h: contour_gap(ref, *s) for h, s in holes.items()}
             gaps_neutral = {h: contour_gap(target, *s) for h, s in holes.items()}
+            margin_ref = {h: contour_gap(ref, *s) for h, s in margins.items()}
+            margin_neutral = {h: contour_gap(target, *s) for h, s in margins.items()}
             for m, out in outs.items():
                 mean, mx = errors(out, ref, target)
                 gaps = {h: contour_gap(out, *s) for h, s in holes.items()}
+                margin = {h: contour_gap(out, *s) for h, s in margins.items()}
                 for p, name in enumerate(names):
                     rows.append({
                         "identity": i, "factor": k, "pose": name, "method": m,
@@ -103,6 +113,9 @@ def study(remesh, identities=(0, 1, 2, 3), factors=(1.0, 2.0), intersections=Tru
                         "gaps": {h: float(g[p]) for h, g in gaps.items()},
                         "gaps_ref": {h: float(g[p]) for h, g in gaps_ref.items()},
                         "gaps_neutral": {h: float(g) for h, g in gaps_neutral.items()},
+                        "margin_gaps": {h: float(g[p]) for h, g in margin.items()},
+                        "margin_gaps_ref": {h: float(g[p]) for h, g in margin_ref.items()},
+                        "margin_gaps_neutral": {h: float(g) for h, g in margin_neutral.items()},
                         "self_intersecting": self_intersecting_faces(out[p], f).size if intersections else None,
                         "self_intersecting_ref": ref_int[p], "seconds_all_poses": seconds})
             if progress:
@@ -114,6 +127,16 @@ def lid_excess(row: dict) -> float:
     """Blink lid gap relative to the reference's: (median gap - reference gap) / reference gap, the
     worse eye."""
     return max((row["gaps"][e] - row["gaps_ref"][e]) / row["gaps_ref"][e] for e in ("eye_left", "eye_right"))
+
+
+def margin_excess(row: dict) -> tuple[float, float]:
+    """Blink gap at the lid margin against the reference's, the worse eye: (relative to the reference's
+    gap, as a fraction of the neutral opening)."""
+    eyes = ("eye_left", "eye_right")
+    rel = [(row["margin_gaps"][e] - row["margin_gaps_ref"][e]) / row["margin_gaps_ref"][e] for e in eyes]
+    opening = [(row["margin_gaps"][e] - row["margin_gaps_ref"][e]) / row["margin_gaps_neutral"][e] for e in eyes]
+    k = int(np.argmax(np.abs(rel)))
+    return rel[k], opening[k]
 
 
 def summary(rows: list[dict]) -> list[dict]:
@@ -130,6 +153,8 @@ def summary(rows: list[dict]) -> list[dict]:
                      "max_rel_max": float(np.max([r["rel_max"] for r in sel])),
                      "worst_pose": max(sel, key=lambda r: r["rel_max"])["pose"],
                      "blink_lid_excess": lid_excess(blink),
+                     "blink_margin_excess": margin_excess(blink)[0],
+                     "blink_margin_excess_of_opening": margin_excess(blink)[1],
                      "self_intersections_worst": max((a - b for a, b in si), default=None),
                      # The issue's bound: at most 10% over the reference's own count on every pose.
                      "self_intersections_worst_ratio": max(((a - b) / b if b else (0.0 if a == 0 else float("inf"))
@@ -140,13 +165,15 @@ def summary(rows: list[dict]) -> list[dict]:
 
 def print_table(summ: list[dict]) -> None:
     print(f"{'identity':>8} {'k':>4} {'method':<15} {'mean err':>9} {'max err':>8} {'worst pose':<16} "
-          f"{'lid gap vs ref':>14} {'self-int - ref':>14} {'(worst %)':>9}")
+          f"{'lid gap vs ref':>14} {'margin vs ref':>13} {'(of opening)':>12} {'self-int - ref':>14} {'(worst %)':>9}")
     for s in summ:
         si = "-" if s["self_intersections_worst"] is None else f"{s['self_intersections_worst']:+d}"
         r = s.get("self_intersections_worst_ratio")
         ratio = "-" if r is None else f"{100 * r:+.0f}%"
         print(f"{s['identity']:>8d} {s['factor']:>4g} {s['method']:<15} {s['mean_rel_mean']:>9.4f} "
-              f"{s['max_rel_max']:>8.4f} {s['worst_pose']:<16} {100 * s['blink_lid_excess']:>13.1f}% {si:>14} {ratio:>9}")
+              f"{s['max_rel_max']:>8.4f} {s['worst_pose']:<16} {100 * s['blink_lid_excess']:>13.1f}% "
+              f"{100 * s['blink_margin_excess']:>12.1f}% {100 * s['blink_margin_excess_of_opening']:>11.1f}% "
+              f"{si:>14} {ratio:>9}")
 
 
 def main(argv=None) -> int:
