@@ -19,11 +19,12 @@ from warpwave.pipeline import FaceRetargeter
 
 POSES = ("jawOpen", "blink", "mouthSmile_L", "browInnerUp_L")
 # The issue's bound is 1.5x of the same-topology result's, mean and max. Measured (region frames, the
-# contact band with its plateau and the lids' gap ratio), open / closed variant:
-# - mean: jaw open 1.18x / 1.15x, smile 1.14x / 1.09x, brow 1.15x / 1.13x; blink 1.81x / 1.96x, NOT
+# contact band with its plateau, the lids' gap ratio and the sheets), open / closed variant:
+# - mean: jaw open 1.16x / 1.14x, smile 1.14x / 1.10x, brow 1.15x / 1.13x; blink 1.85x / 2.04x, NOT
 #   within 1.5x: the band now closes the same-topology target's lids almost exactly (blink mean 0.081 ->
-#   0.042), the other topology's less (0.100 -> 0.076 open, 0.130 -> 0.129 closed), its lid margins
-#   being corresponded to 2-3 mm;
+#   0.040), the other topology's less (0.100 -> 0.073 open, 0.130 -> 0.126 closed), its lid margins
+#   being corresponded to 2-3 mm (the sheets lowered all four means; the ratio rose 1.81x / 1.96x ->
+#   1.85x / 2.04x because the same-topology blink gained more: 0.042 / 0.066 -> 0.040 / 0.062);
 # - max: 0.99x-1.88x except blink (7.8x / 8.9x: lid vertices whose correspondence is 0.9 mm off, times
 #   the blink's steep gradient; the same-topology max is 0.016). Jaw open, open variant: 1.69x (4.7x
 #   before target vertices beside the target's own holes matched by normal too: a lower-lip vertex by

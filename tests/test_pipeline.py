@@ -147,3 +147,62 @@ def test_bad_input_is_named(ict_remesh3, ict, frames):
     rw = ict_remesh3.retargeter(v, backend="warp", device="cpu")
     with pytest.raises(ValueError, match="frame 2, vertex 77"):
         rw.retarget(bad)
+
+
+def _folded_strip(n=40, gap=0.2, length=2.0, width=1.0):
+    """A strip folded into two parallel sheets ``gap`` apart, joined by a half cylinder, and the same
+    strip flat: (vertices, faces) twice, with the sheets' vertices (x > gap) flagged."""
+    bend = np.pi * gap / 2
+    s = np.linspace(0.0, 2 * length + bend, 2 * n + 1)
+    y = np.linspace(0.0, width, 6)
+    grid = np.array([(a, b) for a in s for b in y])
+    r = gap / 2
+
+    def fold(a):
+        if a <= length:
+            return length - a, -r
+        if a >= length + bend:
+            return a - length - bend, r
+        t = (a - length) / r
+        return -r * np.sin(t), -r * np.cos(t)
+
+    folded = np.array([(*fold(a), b) for a, b in grid])[:, [0, 2, 1]]
+    flat = np.c_[grid[:, 0], np.zeros(len(grid)), grid[:, 1]]
+    m = len(y)
+    faces = []
+    for i in range(len(s) - 1):
+        for j in range(m - 1):
+            a, b, c, d = i * m + j, i * m + j + 1, (i + 1) * m + j, (i + 1) * m + j + 1
+            faces += [(a, c, b), (b, c, d)]
+    return folded, flat, np.array(faces), folded[:, 0] > gap
+
+
+def test_sheet_weights_find_two_sheets_facing_each_other():
+    """Two sheets 0.2 apart, joined by a fold: weight 1 on both sheets near each other, 0 on the same
+    strip flat (no detour there) and beyond the reach."""
+    from warpwave.pipeline import sheet_weights
+
+    folded, flat, faces, sheet = _folded_strip()
+    w = sheet_weights(folded, faces, reach=0.3)
+    assert w.shape == (len(folded),) and np.all((0 <= w) & (w <= 1))
+    assert np.all(w[sheet] == 1.0)
+    np.testing.assert_array_equal(sheet_weights(flat, faces, reach=0.3), 0.0)
+    with pytest.raises(ValueError, match="reach"):
+        sheet_weights(folded, faces, reach=0.0)
+
+
+def test_the_nasal_septum_is_a_contact(ict_remesh3, ict):
+    """The two walls of the septum (0.24 cm apart on the ICT neutral, 0.10 on 2x identity002) carry the
+    source motion: jaw open + pucker has as many self-intersecting faces as ICT's own model (42; 50
+    before the sheets, when the two nostrils' base rotations pushed the walls through each other)."""
+    from warpwave.contacts import self_intersecting_faces
+
+    v, f = ict["neutral"], ict["faces"]
+    target = v + 2.0 * (ict_face("identity002")[0] - v)
+    rt = ict_remesh3.retargeter(target)
+    assert np.all(rt.contact_weights[[4872, 5330]] == 1.0)          # the two walls, by the nostrils
+    pose = v + 0.6 * (ict["jawOpen"] - v) + (ict_face("mouthPucker")[0] - v)
+    out = rt.retarget(pose)
+    ours = self_intersecting_faces(out, f).size
+    ref = self_intersecting_faces(target + pose - v, f).size
+    assert ours <= 1.1 * ref, (ours, ref)

@@ -33,7 +33,10 @@ for the lips the scale ``s``, turned by the local frame change for local details
 turns and scales base displacements by the change of frames between the faces, which is right for the
 face as a whole but leaves lids open after a blink and can push lips through each other in a press;
 in the band the two sides of a gap move as the source's do, so they meet where the source's meet.
-Still linear in ``D``. ``residual=False, contacts=False`` gives the paper's map alone (what
+The same holds wherever the surface comes close to a part of itself that is far along it (two sheets
+facing each other across a gap or a thin wall, such as the nasal septum's walls,
+:func:`sheet_weights`): two base regions' rotations can push such sheets through each other, so a band
+around them carries ``s`` times the source displacement too. Still linear in ``D``. ``residual=False, contacts=False`` gives the paper's map alone (what
 ``to_original(retarget(sample(X)))`` computed).
 """
 from __future__ import annotations
@@ -45,10 +48,11 @@ import scipy.sparse as sp
 
 from .checks import check_int
 from .frames import paired_frames
-from .mesh import check_vertex_shape, validate_faces, validate_vertices
+from .mesh import MeshTopology, check_vertex_shape, validate_faces, validate_vertices
 from .retarget import DEFAULT_CHUNK_BYTES, Retargeter, _check_host_frames
 
-__all__ = ["FaceRetargeter", "contact_weights", "ContactHole", "CONTACT_BAND", "CONTACT_PLATEAU"]
+__all__ = ["FaceRetargeter", "contact_weights", "sheet_weights", "ContactHole", "CONTACT_BAND", "CONTACT_PLATEAU",
+           "CONTACT_SHEET", "CONTACT_DETOUR"]
 
 # Options passed through to the fine-level Retargeter (its keyword arguments, less the backend's).
 _RETARGETER_OPTIONS = ("scale", "frames", "details", "lifting", "disk", "max_twist")
@@ -235,6 +239,10 @@ class FaceRetargeter:
           a cropped face is bounded by the lips' inner surface rolled into the mouth, so its gap does not
           measure how far the lips travel to meet (0.82 cm on the ICT neutral, whose lips touch).
 
+        Then the sheets (:func:`sheet_weights`: where the surface comes within
+        :data:`CONTACT_SHEET` base edges of a part of itself that is far along it, such as the two
+        walls of the nasal septum) add their weight where the holes' leave any, with the factor ``s``.
+
         ``K = c R`` with ``R`` the local frame change of the residual maps (``M / s``) for local details,
         the identity for global ones."""
         from .contacts import contour_gap
@@ -253,6 +261,14 @@ class FaceRetargeter:
             w = self.source_map @ hole.weights
             w_t += w
             cw_t += c * w
+        h = self.source.hierarchy
+        base = self._fine_x0[:h.num_vertices(0)]
+        edges = MeshTopology.from_faces(h.faces(0), base.shape[0]).edges
+        reach = CONTACT_SHEET * float(np.median(np.linalg.norm(base[edges[:, 0]] - base[edges[:, 1]], axis=1)))
+        sheets = self.source_map @ sheet_weights(self._x0, self.source_faces, reach)
+        extra = np.maximum(sheets - np.minimum(w_t, 1.0), 0.0)
+        w_t += extra
+        cw_t += float(self.scale) * extra
         if not np.any(w_t > 0):
             return
         scale = np.where(w_t > 0, cw_t / np.maximum(w_t, 1e-300), 0.0)
@@ -321,6 +337,21 @@ def _residual_maps(h, fine_source, fine_target, T, scale: float, fine_rotations=
 # ICT) the closed mouth's seam pays for it: flipped faces at jaw open 184 -> 242 of 17,672.
 CONTACT_BAND = 0.6
 CONTACT_PLATEAU = 0.5
+# Sheets (sheet_weights): a vertex within CONTACT_SHEET base-mesh edges (the median edge of the
+# source's base mesh, the scale of the wavelet part's rotation field: 2.2 cm on the ICT face, so 0.55
+# cm) of a part of the surface more than CONTACT_DETOUR times that far along it; the band around such
+# vertices reaches as far (w = 1 over its inner CONTACT_PLATEAU part). On the ICT neutral it adds
+# weight at 1,136 vertices, 948 of them outside the hole bands: the nose's septum and nostrils (690),
+# the upper-lid creases, the folds by the crop's sides. Why: the septum's two walls, 0.24 cm apart on
+# the ICT neutral and 0.10 cm on 2x identity002, sit in the regions of different base vertices (the
+# two nostrils), whose rotations (5 degrees each, mirrored) pushed them 0.005 cm each toward each
+# other beyond the source's motion at jaw open + pucker: 50 self-intersecting faces against the
+# reference's 42 (+19%) -> 42; pucker 342 -> 326 (the reference's 326). Measured on ICT identities
+# 000-003 at 1x / 2x (bench/quality.py): mean error 0.0087-0.0804 -> 0.0083-0.0798 (lower on all 8
+# targets), worst vertex and every other pose's intersections unchanged. A sheet gap of 0.3-1.0 cm and
+# a detour of 2-4 gave the same intersections on identity002 x2 (42 and 326).
+CONTACT_SHEET = 0.25
+CONTACT_DETOUR = 2.0
 
 
 class ContactHole(NamedTuple):
@@ -375,3 +406,75 @@ def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTA
         holes.append(ContactHole(name, t * t * (3 - 2 * t), np.array([side_a[0], side_a[-1]]), side_a, side_b))
         w = np.maximum(w, holes[-1].weights)
     return holes if per_hole else w
+
+
+def sheet_weights(vertices: np.ndarray, faces: np.ndarray, reach: float, plateau: float = CONTACT_PLATEAU,
+                  detour: float = CONTACT_DETOUR, block: int = 256) -> np.ndarray:
+    """(V,) float64 weights of the surface's sheets: 1 within ``plateau * reach`` (edge-path distance) of
+    a vertex that lies within ``reach`` (straight line) of another vertex more than ``detour * reach``
+    from it along the surface (edge paths; or ``detour`` times the longer edge at either vertex, where
+    that is longer: edge paths do not resolve shorter distances), falling smoothly (C1 smoothstep) to 0
+    at ``reach``.
+
+    Such pairs lie on two sheets of the surface that face each other across a gap or a thin wall: the
+    two walls of the nasal septum, the sides of a nostril, lids and lips beside their holes. On a convex
+    or flat patch two points within ``reach`` are at most ``pi/2 * reach`` apart along it (a half circle
+    against its diameter), and edge paths overestimate distances on a fair mesh by about 15%:
+    :data:`CONTACT_DETOUR` = 2 sits above both.
+    The wavelet retarget turns each base region's motion by that region's rotation; two sheets a few
+    millimetres apart that belong to different regions are turned differently and can be pushed
+    through each other (the septum of an exaggerated nose under a pucker), so the pipeline carries the
+    source motion there, as it does at the holes (:class:`FaceRetargeter`). ``block`` sources are
+    searched at a time, each block on the vertices within the search's limit of it (memory ``block``
+    times that many floats; the time grows with V times the vertices within ``detour * reach`` of one).
+    """
+    from scipy.sparse.csgraph import dijkstra
+    from scipy.spatial import cKDTree
+
+    if not (np.isfinite(reach) and reach > 0):
+        raise ValueError(f"reach must be a positive length, got {reach!r}")
+    if not (np.isfinite(plateau) and 0 <= plateau < 1):
+        raise ValueError(f"plateau must be a fraction of the reach in [0, 1), got {plateau!r}")
+    if not (np.isfinite(detour) and detour >= 1):
+        raise ValueError(f"detour must be a ratio of at least 1, got {detour!r}")
+    v = np.asarray(vertices, dtype=np.float64)
+    topo = MeshTopology.from_faces(faces, v.shape[0])
+    a, b = topo.edges[:, 0], topo.edges[:, 1]
+    length = np.linalg.norm(v[a] - v[b], axis=1)
+    graph = sp.csr_matrix((np.r_[length, length], (np.r_[a, b], np.r_[b, a])), shape=(v.shape[0],) * 2)
+    # Edge paths cannot resolve a distance shorter than the edges they run along: a pair counts as far
+    # apart along the surface beyond detour times the reach or the longer incident edge of either.
+    longest = np.zeros(v.shape[0])
+    np.maximum.at(longest, a, length)
+    np.maximum.at(longest, b, length)
+    tree = cKDTree(v)
+    pairs = tree.query_pairs(reach, output_type="ndarray")
+    on_sheet = np.zeros(v.shape[0], dtype=bool)
+    if pairs.size:
+        need = detour * np.maximum(reach, np.maximum(longest[pairs[:, 0]], longest[pairs[:, 1]]))
+        # Sources in a k-d tree's leaf order, so a block of them is one small region of the surface: a
+        # path no longer than the limit stays within that straight-line distance of its source, so the
+        # block's search runs exactly on the subgraph of the vertices in the block's bounding ball
+        # grown by the limit, and its cost (block x that many) does not grow with the whole mesh.
+        sources = np.unique(pairs[:, 0])
+        sources = sources[cKDTree(v[sources]).indices]
+        rank = np.empty(v.shape[0], dtype=np.int64)
+        rank[sources] = np.arange(sources.size)
+        by_rank = np.argsort(rank[pairs[:, 0]], kind="stable")
+        pairs, need = pairs[by_rank], need[by_rank]
+        pair_rank = rank[pairs[:, 0]]
+        for k in range(0, sources.size, block):
+            lo, hi = np.searchsorted(pair_rank, [k, k + block])
+            src, limit = sources[k:k + block], float(need[lo:hi].max())
+            centre = v[src].mean(axis=0)
+            radius = float(np.linalg.norm(v[src] - centre, axis=1).max()) + limit
+            near = np.sort(np.asarray(tree.query_ball_point(centre, radius), dtype=np.int64))
+            dist = dijkstra(graph[near][:, near], indices=np.searchsorted(near, src), limit=limit)
+            row = pair_rank[lo:hi] - k
+            far = dist[row, np.searchsorted(near, pairs[lo:hi, 1])] > need[lo:hi]
+            on_sheet[pairs[lo:hi][far].ravel()] = True
+    if not on_sheet.any():
+        return np.zeros(v.shape[0])
+    dist = dijkstra(graph, indices=np.flatnonzero(on_sheet), min_only=True, limit=reach)
+    t = np.clip((1.0 - dist / reach) / (1.0 - plateau), 0.0, 1.0)
+    return t * t * (3 - 2 * t)
