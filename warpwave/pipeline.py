@@ -36,8 +36,9 @@ in the band the two sides of a gap move as the source's do, so they meet where t
 The same holds wherever the surface comes close to a part of itself that is far along it (two sheets
 facing each other across a gap or a thin wall, such as the nasal septum's walls,
 :func:`sheet_weights`): two base regions' rotations can push such sheets through each other, so a band
-around them carries ``s`` times the source displacement too. Still linear in ``D``. ``residual=False, contacts=False`` gives the paper's map alone (what
-``to_original(retarget(sample(X)))`` computed).
+around them carries ``s`` times the source displacement too. Still linear in ``D``.
+``residual=False, contacts=False`` gives the paper's map alone (what ``to_original(retarget(sample(X)))``
+computed).
 """
 from __future__ import annotations
 
@@ -366,6 +367,16 @@ class ContactHole(NamedTuple):
     side_b: np.ndarray
 
 
+def _edge_graph(v: np.ndarray, faces: np.ndarray):
+    """The mesh's edges ``a``, ``b`` (E,) int, their lengths (E,) float64 and the symmetric (V, V) CSR
+    graph of edge lengths that the contact bands' edge-path distances run on."""
+    edges = MeshTopology.from_faces(faces, v.shape[0]).edges
+    a, b = edges[:, 0], edges[:, 1]
+    length = np.linalg.norm(v[a] - v[b], axis=1)
+    graph = sp.csr_matrix((np.r_[length, length], (np.r_[a, b], np.r_[b, a])), shape=(v.shape[0],) * 2)
+    return a, b, length, graph
+
+
 def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTACT_BAND,
                     plateau: float = CONTACT_PLATEAU, per_hole: bool = False):
     """(V,) float64 contact weights: 1 within ``plateau * band`` hole widths (edge-path distance, the
@@ -383,7 +394,6 @@ def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTA
     from scipy.sparse.csgraph import dijkstra
 
     from .contacts import face_holes
-    from .mesh import MeshTopology
 
     if not (np.isfinite(band) and band > 0):
         raise ValueError(f"band must be a positive number of hole widths, got {band!r}")
@@ -391,10 +401,7 @@ def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTA
         raise ValueError(f"plateau must be a fraction of the band in [0, 1), got {plateau!r}")
 
     v = np.asarray(vertices, dtype=np.float64)
-    topo = MeshTopology.from_faces(faces, v.shape[0])
-    a, b = topo.edges[:, 0], topo.edges[:, 1]
-    length = np.linalg.norm(v[a] - v[b], axis=1)
-    graph = sp.csr_matrix((np.r_[length, length], (np.r_[a, b], np.r_[b, a])), shape=(v.shape[0],) * 2)
+    graph = _edge_graph(v, faces)[3]
     w = np.zeros(v.shape[0])
     holes = []
     for name, (side_a, side_b) in face_holes(v, faces).items():
@@ -438,10 +445,7 @@ def sheet_weights(vertices: np.ndarray, faces: np.ndarray, reach: float, plateau
     if not (np.isfinite(detour) and detour >= 1):
         raise ValueError(f"detour must be a ratio of at least 1, got {detour!r}")
     v = np.asarray(vertices, dtype=np.float64)
-    topo = MeshTopology.from_faces(faces, v.shape[0])
-    a, b = topo.edges[:, 0], topo.edges[:, 1]
-    length = np.linalg.norm(v[a] - v[b], axis=1)
-    graph = sp.csr_matrix((np.r_[length, length], (np.r_[a, b], np.r_[b, a])), shape=(v.shape[0],) * 2)
+    a, b, length, graph = _edge_graph(v, faces)
     # Edge paths cannot resolve a distance shorter than the edges they run along: a pair counts as far
     # apart along the surface beyond detour times the reach or the longer incident edge of either.
     longest = np.zeros(v.shape[0])
