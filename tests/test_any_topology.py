@@ -214,11 +214,12 @@ def test_open_eyed_face_with_covered_holes(ict, ict_remesh3, mediapipe_face, tmp
            for k in ("right_eye", "left_eye", "inner_lip")}
     print("MediaPipe own contour gaps (neutral, jaw open, blink):",
           {k: np.round(g, 3).tolist() for k, g in gap.items()})
-    # Measured: blink brings the lids to 26% (right) and 32% (left) of their neutral gap (0.455 cm);
-    # the issue's 30% holds for the right eye only (along the lid the middle closes to 2-30%, the
-    # ends, where the coarse face's correspondence is worst, to 50-80%). Asserted at 35%.
+    # Measured: blink brings the lids to 21% (right) and 17% (left) of their neutral gap (0.455 cm),
+    # the issue's bound is 30%. The lids' factor is the smaller of the hole contour's gap ratio (0.88)
+    # and the lid landmarks' (0.67, FaceRetargeter._contact_band); with the contour's alone, 26% / 32%,
+    # the upper lid passing the lower by up to 80% of the gap at the outer corners.
     for eye in ("right_eye", "left_eye"):
-        assert gap[eye][2] < 0.35 * gap[eye][0]
+        assert gap[eye][2] < 0.30 * gap[eye][0]
         assert abs(gap[eye][1] / gap[eye][0] - 1) < 0.05          # jaw open leaves the lids alone
     # Jaw open parts the inner lips 4.3x (0.50 -> 2.16 cm, measured); a blink leaves them (1.00x).
     assert gap["inner_lip"][1] > 3 * gap["inner_lip"][0]
@@ -229,8 +230,8 @@ def test_open_eyed_face_with_covered_holes(ict, ict_remesh3, mediapipe_face, tmp
     outside = _flipped(tv, out, tf[~cover])
     print("flipped faces per pose", flips.tolist(), "of", len(tf), "; outside the", int(cover.sum()),
           "triangles covering the eyes", outside.tolist())
-    # Measured 0 / 4 / 20 of 898; the blink's 20 are all triangles covering the eyes, which collapse as
-    # the lids meet (2.2% of the faces: the issue's 1% is NOT met counting them). Jaw open: 0.45%.
-    assert outside[2] == 0 and flips[1] < 0.01 * len(tf)
+    # Measured 0 / 4 / 8 of 898 (the issue's bound: under 1%); the blink's 8 are all triangles covering
+    # the eyes, which collapse as the lids meet (20 with the contour's factor alone). Jaw open: 0.45%.
+    assert outside[2] == 0 and np.all(flips < 0.01 * len(tf))
     write_animation(tmp_path / "mediapipe.pc2", out.astype(np.float32))
     np.testing.assert_allclose(read_animation(tmp_path / "mediapipe.pc2"), out, rtol=0, atol=1e-5)

@@ -206,3 +206,28 @@ def test_the_nasal_septum_is_a_contact(ict_remesh3, ict):
     ours = self_intersecting_faces(out, f).size
     ref = self_intersecting_faces(target + pose - v, f).size
     assert ours <= 1.1 * ref, (ours, ref)
+
+
+def test_lid_landmark_gap_ratio(ict):
+    """The lids' opening at their landmarks: 1 on the face itself, 2 on the face scaled 2x, None where
+    the target's landmarks do not hold 3 lid pairs (then the hole contour's ratio alone is used)."""
+    import scipy.sparse as sp
+
+    from warpwave.correspondence.landmarks import LandmarkPairs
+    from warpwave.data import LID_LANDMARK_PAIRS, ict_landmarks
+    from warpwave.pipeline import lid_landmark_gap_ratio
+
+    v = ict["neutral"]
+    lm = ict_landmarks()
+    names = list(lm)
+    rows = sp.csr_matrix((np.ones(len(names)), (np.arange(len(names)), [lm[n] for n in names])),
+                         shape=(len(names), len(v)))
+    pairs = LandmarkPairs(rows, rows, names)
+    for eye in ("eye_left", "eye_right"):
+        assert lid_landmark_gap_ratio(pairs, v, v, eye) == pytest.approx(1.0, abs=1e-12)
+        assert lid_landmark_gap_ratio(pairs, v, 2.0 * v, eye) == pytest.approx(2.0, rel=1e-12)
+    assert lid_landmark_gap_ratio(pairs, v, v, "mouth") is None
+    assert lid_landmark_gap_ratio(None, v, v, "eye_left") is None
+    few = [n for u, lo in LID_LANDMARK_PAIRS["eye_left"][:2] for n in (u, lo)]
+    keep = [names.index(n) for n in few]
+    assert lid_landmark_gap_ratio(LandmarkPairs(rows[keep], rows[keep], few), v, v, "eye_left") is None

@@ -28,7 +28,8 @@ topology with ``s = 1`` and identical base frames) gets ``D`` back exactly: ``T_
 Contacts (docs/design.md §10). Near the lid and lip contours (a band along each inner hole's boundary,
 weight ``w`` 1 up to :data:`CONTACT_PLATEAU` of the band and 0 at :data:`CONTACT_BAND` hole widths)
 the source displacement itself is carried: ``Y = Y0 + (1 - w) (T_t e + M C r) + w K C D``, with ``K``
-for a lid the lids' gap on the target over the source's (a blink closes the target's own opening) and
+for a lid the lids' gap on the target over the source's (a blink closes the target's own opening; for
+a target with lid landmarks, no more than their gap ratio) and
 for the lips the scale ``s``, turned by the local frame change for local details. The wavelet retarget
 turns and scales base displacements by the change of frames between the faces, which is right for the
 face as a whole but leaves lids open after a blink and can push lips through each other in a press;
@@ -52,7 +53,7 @@ from .frames import paired_frames
 from .mesh import MeshTopology, check_vertex_shape, validate_faces, validate_vertices
 from .retarget import DEFAULT_CHUNK_BYTES, Retargeter, _check_host_frames
 
-__all__ = ["FaceRetargeter", "contact_weights", "sheet_weights", "ContactHole", "CONTACT_BAND", "CONTACT_PLATEAU",
+__all__ = ["FaceRetargeter", "contact_weights", "sheet_weights", "lid_landmark_gap_ratio", "ContactHole", "CONTACT_BAND", "CONTACT_PLATEAU",
            "CONTACT_SHEET", "CONTACT_DETOUR"]
 
 # Options passed through to the fine-level Retargeter (its keyword arguments, less the backend's).
@@ -235,7 +236,17 @@ class FaceRetargeter:
         - a lid (an eye hole): the gap between the two lids on the target over the source's (median
           distance between the two sides, :func:`warpwave.contacts.contour_gap`, the sides put on the two
           fine neutrals by the source's ``T``), so a blink closes the target's own opening, however wide
-          it is against the face: the two sides meet where the source's meet;
+          it is against the face: the two sides meet where the source's meet. For a target of another
+          topology that came with lid landmarks (:data:`warpwave.data.LID_LANDMARK_PAIRS` among its
+          landmark names), the smaller of that and the landmarks' gap ratio
+          (:func:`lid_landmark_gap_ratio`): on a target whose eyes are covered (no hole) the source's
+          hole contour lands on the cover, inside the lids, and its gap there overstates how far the
+          lids travel; a factor too large carries the upper lid through the lower one (MediaPipe's
+          face: contour 0.88, landmarks 0.67; with 0.88 the upper lid passed the lower by up to 80% of
+          the neutral gap at the outer corners and 20 of its 898 faces flipped in a blink, with 0.67
+          8). Where the landmarks are the less reliable measure (a coarse target whose triangles cut
+          across the lid margins: the re-triangulated 2x identity000, 1.19 / 1.34 against the
+          contour's 1.00 / 0.97) the contour's ratio is the smaller and stays;
         - the lips: the retarget's scale ``s``, as the wavelet part around them uses. The mouth hole of
           a cropped face is bounded by the lips' inner surface rolled into the mouth, so its gap does not
           measure how far the lips travel to meet (0.82 cm on the ICT neutral, whose lips touch).
@@ -259,6 +270,10 @@ class FaceRetargeter:
                 gap_s = contour_gap(on_source, hole.side_a, hole.side_b)
                 gap_t = contour_gap(on_target, hole.side_a, hole.side_b)
                 c = float(gap_t / gap_s) if gap_s > 0 else float(self.scale)
+                at_landmarks = lid_landmark_gap_ratio(getattr(self.target, "landmarks", None), self._x0,
+                                                      self._y0, hole.name)
+                if at_landmarks is not None:
+                    c = min(c, at_landmarks)
             w = self.source_map @ hole.weights
             w_t += w
             cw_t += c * w
@@ -286,6 +301,31 @@ class FaceRetargeter:
     def __repr__(self) -> str:
         return (f"FaceRetargeter(V_s={self.num_source_vertices}, V_t={self.num_target_vertices}, "
                 f"fine={self.source.num_fine}, residual={self.residual}, backend={self.backend!r})")
+
+
+def lid_landmark_gap_ratio(pairs, source_neutral: np.ndarray, target_neutral: np.ndarray, hole: str,
+                           lid_pairs: dict | None = None) -> float | None:
+    """The lids' opening on the target over the source's, measured at their landmarks, or None.
+
+    pairs : the target's :class:`warpwave.correspondence.landmarks.LandmarkPairs` (``Remesh.landmarks``
+    of a transferred target) or None; source_neutral (V_s, 3), target_neutral (V_t, 3) float64; hole :
+    a hole name of :func:`warpwave.contacts.face_holes` ("eye_left", "eye_right"); lid_pairs : hole
+    name -> ((upper, lower) landmark names, ...), default :data:`warpwave.data.LID_LANDMARK_PAIRS`.
+    Returns the median distance between the paired upper and lower lid landmarks on the target over the
+    same on the source, or None where fewer than 3 pairs are among the target's landmarks."""
+    if pairs is None:
+        return None
+    if lid_pairs is None:
+        from .data import LID_LANDMARK_PAIRS as lid_pairs
+    index = {n: k for k, n in enumerate(pairs.names)}
+    found = [(index[u], index[lo]) for u, lo in lid_pairs.get(hole, ()) if u in index and lo in index]
+    if len(found) < 3:
+        return None
+    up, lo = np.array(found).T
+    on_source, on_target = pairs.source @ source_neutral, pairs.target @ target_neutral
+    gap_s = np.median(np.linalg.norm(on_source[up] - on_source[lo], axis=1))
+    gap_t = np.median(np.linalg.norm(on_target[up] - on_target[lo], axis=1))
+    return float(gap_t / gap_s) if gap_s > 0 else None
 
 
 def _same_topology_target(source, target_vertices):

@@ -6,7 +6,8 @@ from importlib import resources
 
 import numpy as np
 
-__all__ = ["ict_face", "ict_shape_names", "ict_landmarks", "ict_regions", "ICT_VERTEX_COUNT", "lee_perry_smith"]
+__all__ = ["ict_face", "ict_shape_names", "ict_landmarks", "ict_regions", "ICT_VERTEX_COUNT", "LID_LANDMARK_PAIRS",
+           "lee_perry_smith"]
 
 
 @lru_cache(maxsize=1)
@@ -35,6 +36,16 @@ def ict_face(shape: str = "generic_neutral_mesh") -> tuple[np.ndarray, np.ndarra
 
 
 ICT_VERTEX_COUNT = 9409
+
+# The lid landmarks of :func:`ict_landmarks` facing each other across each eye, (upper, lower) by name,
+# corner to corner: Multi-PIE 36-41 (the subject's right eye, at negative x) and 42-47, and the
+# midpoints between them. Keyed by the hole names of :func:`warpwave.contacts.face_holes`.
+LID_LANDMARK_PAIRS = {
+    "eye_right": (("mp68_36_37", "mp68_41_36"), ("mp68_37", "mp68_41"), ("mp68_37_38", "mp68_40_41"),
+                  ("mp68_38", "mp68_40"), ("mp68_38_39", "mp68_39_40")),
+    "eye_left": (("mp68_42_43", "mp68_47_42"), ("mp68_43", "mp68_47"), ("mp68_43_44", "mp68_46_47"),
+                 ("mp68_44", "mp68_46"), ("mp68_44_45", "mp68_45_46")),
+}
 
 
 @lru_cache(maxsize=1)
