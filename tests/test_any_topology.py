@@ -215,9 +215,10 @@ def test_open_eyed_face_with_covered_holes(ict, ict_remesh3, mediapipe_face, tmp
     print("MediaPipe own contour gaps (neutral, jaw open, blink):",
           {k: np.round(g, 3).tolist() for k, g in gap.items()})
     # Measured: blink brings the lids to 21% (right) and 17% (left) of their neutral gap (0.455 cm),
-    # the issue's bound is 30%. The lids' factor is the smaller of the hole contour's gap ratio (0.88)
-    # and the lid landmarks' (0.67, FaceRetargeter._contact_band); with the contour's alone, 26% / 32%,
-    # the upper lid passing the lower by up to 80% of the gap at the outer corners.
+    # the issue's bound is 30%. The lids' factor is the smallest of the hole sides' gap ratio (0.88),
+    # the lid margins' (0.75) and the lid landmarks' (0.67, FaceRetargeter._contact_band); with the
+    # sides' alone, 26% / 32%, the upper lid passing the lower by up to 80% of the gap at the outer
+    # corners.
     for eye in ("right_eye", "left_eye"):
         assert gap[eye][2] < 0.30 * gap[eye][0]
         assert abs(gap[eye][1] / gap[eye][0] - 1) < 0.05          # jaw open leaves the lids alone

@@ -208,6 +208,20 @@ def test_the_nasal_septum_is_a_contact(ict_remesh3, ict):
     assert ours <= 1.1 * ref, (ours, ref)
 
 
+def test_blinking_lids_do_not_cross_beyond_the_reference(ict_remesh3, ict):
+    """2x identity003's hole contour is 2.0% wider than the generic's, its lid margins 0.1%: the lids'
+    factor is the smaller (FaceRetargeter._contact_band), so a full blink has no more self-intersecting
+    faces than ICT's own model beyond the issue's 10% (measured 145 against 147; 164 with the contour's
+    1.020, when the lids travelled 2% past where the source's meet)."""
+    from warpwave.contacts import self_intersecting_faces
+
+    v, f = ict["neutral"], ict["faces"]
+    target = v + 2.0 * (ict_face("identity003")[0] - v)
+    rt = ict_remesh3.retargeter(target)
+    ours = self_intersecting_faces(rt.retarget(ict["blink"]), f).size
+    ref = self_intersecting_faces(target + ict["blink"] - v, f).size
+    assert ours <= 1.1 * ref, (ours, ref)
+
 def test_lid_landmark_gap_ratio(ict):
     """The lids' opening at their landmarks: 1 on the face itself, 2 on the face scaled 2x, None where
     the target's landmarks do not hold 3 lid pairs (then the hole contour's ratio alone is used)."""

@@ -28,8 +28,8 @@ topology with ``s = 1`` and identical base frames) gets ``D`` back exactly: ``T_
 Contacts (docs/design.md §10). Near the lid and lip contours (a band along each inner hole's boundary,
 weight ``w`` 1 up to :data:`CONTACT_PLATEAU` of the band and 0 at :data:`CONTACT_BAND` hole widths)
 the source displacement itself is carried: ``Y = Y0 + (1 - w) (T_t e + M C r) + w K C D``, with ``K``
-for a lid the lids' gap on the target over the source's (a blink closes the target's own opening; for
-a target with lid landmarks, no more than their gap ratio) and
+for a lid the lids' gap on the target over the source's (a blink closes the target's own opening; the
+smallest of its ratio at the hole's sides, at the lid margins and at the lid landmarks) and
 for the lips the scale ``s``, turned by the local frame change for local details. The wavelet retarget
 turns and scales base displacements by the change of frames between the faces, which is right for the
 face as a whole but leaves lids open after a blink and can push lips through each other in a press;
@@ -54,7 +54,7 @@ from .mesh import MeshTopology, check_vertex_shape, validate_faces, validate_ver
 from .retarget import DEFAULT_CHUNK_BYTES, Retargeter, _check_host_frames
 
 __all__ = ["FaceRetargeter", "contact_weights", "sheet_weights", "lid_landmark_gap_ratio", "ContactHole", "CONTACT_BAND", "CONTACT_PLATEAU",
-           "CONTACT_SHEET", "CONTACT_DETOUR"]
+           "CONTACT_SHEET", "CONTACT_DETOUR", "CONTACT_LID_MARGIN_RING"]
 
 # Options passed through to the fine-level Retargeter (its keyword arguments, less the backend's).
 _RETARGETER_OPTIONS = ("scale", "frames", "details", "lifting", "disk", "max_twist")
@@ -233,20 +233,25 @@ class FaceRetargeter:
         Each hole's band is built on the source (:func:`contact_weights`) and carried by ``C``. Its
         factor ``c``:
 
-        - a lid (an eye hole): the gap between the two lids on the target over the source's (median
-          distance between the two sides, :func:`warpwave.contacts.contour_gap`, the sides put on the two
-          fine neutrals by the source's ``T``), so a blink closes the target's own opening, however wide
-          it is against the face: the two sides meet where the source's meet. For a target of another
-          topology that came with lid landmarks (:data:`warpwave.data.LID_LANDMARK_PAIRS` among its
-          landmark names), the smaller of that and the landmarks' gap ratio
-          (:func:`lid_landmark_gap_ratio`): on a target whose eyes are covered (no hole) the source's
-          hole contour lands on the cover, inside the lids, and its gap there overstates how far the
-          lids travel; a factor too large carries the upper lid through the lower one (MediaPipe's
-          face: contour 0.88, landmarks 0.67; with 0.88 the upper lid passed the lower by up to 80% of
-          the neutral gap at the outer corners and 20 of its 898 faces flipped in a blink, with 0.67
-          8). Where the landmarks are the less reliable measure (a coarse target whose triangles cut
-          across the lid margins: the re-triangulated 2x identity000, 1.19 / 1.34 against the
-          contour's 1.00 / 0.97) the contour's ratio is the smaller and stays;
+        - a lid (an eye hole): the lids' opening on the target over the source's, so a blink closes the
+          target's own opening, however wide it is against the face: the two sides meet where the
+          source's meet. It is measured in up to three places and the smallest ratio is taken, since a
+          factor too large carries the upper lid through the lower one, while ICT's own blink already
+          brings its lids to touching (the generic neutral's 100 self-intersecting faces -> 181):
+          (1) the hole's two sides (median distance between them,
+          :func:`warpwave.contacts.contour_gap`, put on the two fine neutrals by the source's ``T``);
+          (2) the lid margins :data:`CONTACT_LID_MARGIN_RING` ring out from the hole, where the lids
+          meet (on the ICT neutral a blink closes the hole's sides to 69% of their gap, the ring one
+          out to 16%); (3) for a target of another topology that came with lid landmarks
+          (:data:`warpwave.data.LID_LANDMARK_PAIRS` among its landmark names), the landmarks' ratio
+          (:func:`lid_landmark_gap_ratio`), since on a target whose eyes are covered (no hole) (1) and
+          (2) land on the cover, inside the lids. Measured (docs/design.md §10): 2x identity003, hole
+          sides 1.020, margins 1.001: with 1.020 the blink had 164 self-intersecting faces against the
+          reference's 147, with 1.001 147; MediaPipe's face, 0.88 / 0.75 / 0.67: with 0.88 the upper
+          lid passed the lower by up to 80% of the neutral gap at the outer corners and 20 of its 898
+          faces flipped in a blink, with 0.67 8. Where a measure overstates the opening (the coarse
+          re-triangulated 2x identity000's landmarks, 1.19 / 1.34, its margins 1.06 / 1.07, against
+          the hole sides' 1.00 / 0.97) the smaller one stays;
         - the lips: the retarget's scale ``s``, as the wavelet part around them uses. The mouth hole of
           a cropped face is bounded by the lips' inner surface rolled into the mouth, so its gap does not
           measure how far the lips travel to meet (0.82 cm on the ICT neutral, whose lips touch).
@@ -257,12 +262,13 @@ class FaceRetargeter:
 
         ``K = c R`` with ``R`` the local frame change of the residual maps (``M / s``) for local details,
         the identity for global ones."""
-        from .contacts import contour_gap
+        from .contacts import contour_gap, face_holes
 
         w_t = np.zeros(self.num_target_vertices)
         cw_t = np.zeros(self.num_target_vertices)
         on_source = self.source.T @ self._fine_x0             # the source's own vertices, and
         on_target = self.source.T @ self._fine_y0             # their points on the target
+        margins = face_holes(self._x0, self.source_faces, ring=CONTACT_LID_MARGIN_RING)
         for hole in contact_weights(self._x0, self.source_faces, per_hole=True):
             if hole.name == "mouth":
                 c = float(self.scale)
@@ -270,6 +276,10 @@ class FaceRetargeter:
                 gap_s = contour_gap(on_source, hole.side_a, hole.side_b)
                 gap_t = contour_gap(on_target, hole.side_a, hole.side_b)
                 c = float(gap_t / gap_s) if gap_s > 0 else float(self.scale)
+                if hole.name in margins:
+                    gap_s = contour_gap(on_source, *margins[hole.name])
+                    if gap_s > 0:
+                        c = min(c, float(contour_gap(on_target, *margins[hole.name]) / gap_s))
                 at_landmarks = lid_landmark_gap_ratio(getattr(self.target, "landmarks", None), self._x0,
                                                       self._y0, hole.name)
                 if at_landmarks is not None:
@@ -393,6 +403,11 @@ CONTACT_PLATEAU = 0.5
 # a detour of 2-4 gave the same intersections on identity002 x2 (42 and 326).
 CONTACT_SHEET = 0.25
 CONTACT_DETOUR = 2.0
+# The lids' margin ring (FaceRetargeter._contact_band): the vertices this many edges out from an eye
+# hole's boundary, where the lids meet in a blink (ICT: the boundary closes to 69% of its gap, ring 1 to
+# 16%). Ring 2's ratios are 0.2-1.7% lower than ring 1's on ICT's identities (2x identity003: 0.984
+# against 1.001); only ring 1 was run through bench/quality.py.
+CONTACT_LID_MARGIN_RING = 1
 
 
 class ContactHole(NamedTuple):
