@@ -191,20 +191,25 @@ def test_sheet_weights_find_two_sheets_facing_each_other():
         sheet_weights(folded, faces, reach=0.0)
 
 
+def _crossings(ict_remesh3, ict, identity, pose):
+    """The retargeter onto 2x ``identity`` and the self-intersecting face counts of ``pose`` (ICT
+    topology) retargeted by it and of ICT's own model (``target + pose - neutral``)."""
+    from warpwave.contacts import self_intersecting_faces
+
+    v, f = ict["neutral"], ict["faces"]
+    target = v + 2.0 * (ict_face(identity)[0] - v)
+    rt = ict_remesh3.retargeter(target)
+    return rt, self_intersecting_faces(rt.retarget(pose), f).size, self_intersecting_faces(target + pose - v, f).size
+
+
 def test_the_nasal_septum_is_a_contact(ict_remesh3, ict):
     """The two walls of the septum (0.24 cm apart on the ICT neutral, 0.10 on 2x identity002) carry the
     source motion: jaw open + pucker has as many self-intersecting faces as ICT's own model (42; 50
     before the sheets, when the two nostrils' base rotations pushed the walls through each other)."""
-    from warpwave.contacts import self_intersecting_faces
-
-    v, f = ict["neutral"], ict["faces"]
-    target = v + 2.0 * (ict_face("identity002")[0] - v)
-    rt = ict_remesh3.retargeter(target)
-    assert np.all(rt.contact_weights[[4872, 5330]] == 1.0)          # the two walls, by the nostrils
+    v = ict["neutral"]
     pose = v + 0.6 * (ict["jawOpen"] - v) + (ict_face("mouthPucker")[0] - v)
-    out = rt.retarget(pose)
-    ours = self_intersecting_faces(out, f).size
-    ref = self_intersecting_faces(target + pose - v, f).size
+    rt, ours, ref = _crossings(ict_remesh3, ict, "identity002", pose)
+    assert np.all(rt.contact_weights[[4872, 5330]] == 1.0)          # the two walls, by the nostrils
     assert ours <= 1.1 * ref, (ours, ref)
 
 
@@ -213,14 +218,9 @@ def test_blinking_lids_do_not_cross_beyond_the_reference(ict_remesh3, ict):
     factor is the smaller (FaceRetargeter._contact_band), so a full blink has no more self-intersecting
     faces than ICT's own model beyond the issue's 10% (measured 145 against 147; 164 with the contour's
     1.020, when the lids travelled 2% past where the source's meet)."""
-    from warpwave.contacts import self_intersecting_faces
-
-    v, f = ict["neutral"], ict["faces"]
-    target = v + 2.0 * (ict_face("identity003")[0] - v)
-    rt = ict_remesh3.retargeter(target)
-    ours = self_intersecting_faces(rt.retarget(ict["blink"]), f).size
-    ref = self_intersecting_faces(target + ict["blink"] - v, f).size
+    _, ours, ref = _crossings(ict_remesh3, ict, "identity003", ict["blink"])
     assert ours <= 1.1 * ref, (ours, ref)
+
 
 def test_lid_landmark_gap_ratio(ict):
     """The lids' opening at their landmarks: 1 on the face itself, 2 on the face scaled 2x, None where

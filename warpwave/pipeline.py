@@ -53,8 +53,8 @@ from .frames import paired_frames
 from .mesh import MeshTopology, check_vertex_shape, validate_faces, validate_vertices
 from .retarget import DEFAULT_CHUNK_BYTES, Retargeter, _check_host_frames
 
-__all__ = ["FaceRetargeter", "contact_weights", "sheet_weights", "lid_landmark_gap_ratio", "ContactHole", "CONTACT_BAND", "CONTACT_PLATEAU",
-           "CONTACT_SHEET", "CONTACT_DETOUR", "CONTACT_LID_MARGIN_RING"]
+__all__ = ["FaceRetargeter", "contact_weights", "sheet_weights", "lid_landmark_gap_ratio", "ContactHole",
+           "CONTACT_BAND", "CONTACT_PLATEAU", "CONTACT_SHEET", "CONTACT_DETOUR", "CONTACT_LID_MARGIN_RING"]
 
 # Options passed through to the fine-level Retargeter (its keyword arguments, less the backend's).
 _RETARGETER_OPTIONS = ("scale", "frames", "details", "lifting", "disk", "max_twist")
@@ -276,7 +276,7 @@ class FaceRetargeter:
                 gap_s = contour_gap(on_source, hole.side_a, hole.side_b)
                 gap_t = contour_gap(on_target, hole.side_a, hole.side_b)
                 c = float(gap_t / gap_s) if gap_s > 0 else float(self.scale)
-                if hole.name in margins:
+                if hole.name in margins:                        # the lid margins, one ring out
                     gap_s = contour_gap(on_source, *margins[hole.name])
                     if gap_s > 0:
                         c = min(c, float(contour_gap(on_target, *margins[hole.name]) / gap_s))
@@ -288,9 +288,7 @@ class FaceRetargeter:
             w_t += w
             cw_t += c * w
         h = self.source.hierarchy
-        base = self._fine_x0[:h.num_vertices(0)]
-        edges = MeshTopology.from_faces(h.faces(0), base.shape[0]).edges
-        reach = CONTACT_SHEET * float(np.median(np.linalg.norm(base[edges[:, 0]] - base[edges[:, 1]], axis=1)))
+        reach = CONTACT_SHEET * float(np.median(_edge_graph(self._fine_x0[:h.num_vertices(0)], h.faces(0))[2]))
         sheets = self.source_map @ sheet_weights(self._x0, self.source_faces, reach)
         extra = np.maximum(sheets - np.minimum(w_t, 1.0), 0.0)
         w_t += extra
