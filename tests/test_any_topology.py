@@ -19,16 +19,16 @@ from warpwave.pipeline import FaceRetargeter
 
 POSES = ("jawOpen", "blink", "mouthSmile_L", "browInnerUp_L")
 # The issue's bound is 1.5x of the same-topology result's, mean and max. Measured (region frames, the
-# contact band with its plateau, the lids' gap ratio and the sheets), open / closed variant:
-# - mean: jaw open 1.16x / 1.14x, smile 1.14x / 1.10x, brow 1.15x / 1.13x; blink 1.85x / 2.04x, NOT
-#   within 1.5x: the band now closes the same-topology target's lids almost exactly (blink mean 0.081 ->
-#   0.040), the other topology's less (0.100 -> 0.073 open, 0.130 -> 0.126 closed), its lid margins
-#   being corresponded to 2-3 mm (the sheets lowered all four means; the ratio rose 1.81x / 1.96x ->
-#   1.85x / 2.04x because the same-topology blink gained more: 0.042 / 0.066 -> 0.040 / 0.062);
-# - max: 0.99x-1.88x except blink (7.8x / 8.9x: lid vertices whose correspondence is 0.9 mm off, times
-#   the blink's steep gradient; the same-topology max is 0.016). Jaw open, open variant: 1.69x (4.7x
-#   before target vertices beside the target's own holes matched by normal too: a lower-lip vertex by
-#   the mouth corner followed the upper lip).
+# contact band with its plateau, the lids' gap ratio, the sheets, the lip contours densified, the lid
+# rims matched where the target has eye holes: the open variant), open / closed variant:
+# - mean: jaw open 1.14x / 1.14x, smile 1.11x / 1.10x, brow 1.14x / 1.13x; blink 1.67x / 2.01x, NOT
+#   within 1.5x: the band closes the same-topology target's lids almost exactly (blink mean 0.040 /
+#   0.063), the other topology's less (0.067 / 0.126), its lid margins being corresponded to about 1 mm
+#   (1.84x open before the lid rims were matched, correspondence/contours.py);
+# - max: 0.99x-1.24x except blink (6.6x / 8.9x: lid vertices whose correspondence is 0.4-1.4 mm off,
+#   times the blink's steep gradient; the same-topology max is 0.016). Jaw open, open variant: 0.99x
+#   (1.69x and one flipped face before the lip contours were densified; 4.7x before target vertices
+#   beside the target's own holes matched by normal too).
 # The bounds here guard against regressions only; they are not the issue's target.
 MEAN_RATIO = 2.2
 MAX_RATIO = 10.0
@@ -78,11 +78,13 @@ def test_ground_truth_within_bounds_of_the_same_topology(variant, ict, ict_remes
               f"({bmx[k]:.3f}, x{mx[k] / bmx[k]:.2f}), flipped {flips[k]} (reference {ref_flips[k]})")
     assert np.all(m <= MEAN_RATIO * bm)
     assert np.all(mx <= MAX_RATIO * bmx)
-    # Beside the target's own mouth hole the lips match by normal too (correspondence/__init__.py):
-    # jaw open's worst vertex 1.69x, was 4.7x (a lower-lip vertex that followed the upper lip).
-    jaw = POSES.index("jawOpen")
-    assert mx[jaw] <= 2.0 * bmx[jaw]
-    assert np.all(flips <= ref_flips + 0.005 * len(tf))
+    # The issue's bounds, met by every pose but the blink: mean and worst vertex within 1.5x, no more
+    # flipped faces than the reference (jaw open's worst vertex 0.99x with the lip contours densified,
+    # 1.69x and one flipped face without; 4.7x before the lips matched by normal beside the target's
+    # own mouth hole).
+    met = [k for k, p in enumerate(POSES) if p != "blink"]
+    assert np.all(m[met] <= 1.5 * bm[met]) and np.all(mx[met] <= 1.5 * bmx[met])
+    assert np.all(flips <= ref_flips)
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +123,7 @@ def test_real_face_of_another_topology(ict, lps, tmp_path):
     # measured 55% and 103% at these margins, so it is printed, not asserted).
     assert gaps["mouth"][1] > 1.2 * gaps["mouth"][0]
     # The scan's own inner-lip contour (its landmarks 60-67 and the points between them): jaw open parts
-    # it by about 8x (measured 0.026 -> 0.20; the source's opening times s is 0.28 more). Its own lid
+    # it by about 7x (measured 0.026 -> 0.19; the source's opening times s is 0.28 more). Its own lid
     # contours (36-41, 42-47) close to 62% / 55% of their neutral gap in the blink (measured), but the
     # scan's eyes are shut in its neutral: the slit runs along the lower-lid landmarks and the upper-lid
     # ones lie on the closed lid, so there is no opening to close (docs/design.md §10). The open-eyed
@@ -139,7 +141,8 @@ def test_real_face_of_another_topology(ict, lps, tmp_path):
     assert gaps["mouth"][2] < 1.05 * gaps["mouth"][0]            # a blink does not open the mouth
     flips = _flipped(tv, out, tf)
     print("flipped faces per pose", flips.tolist(), "of", len(tf))
-    # The issue's bound: under 1% flipped. Measured 0 / 43 / 66 of 17,672 (0.24% / 0.37%) since local
+    # The issue's bound: under 1% flipped. Measured 0 / 54 / 71 of 17,672 (0.31% / 0.40%; 0 / 43 / 66
+    # before the lip contours were densified, the extra ones at the right mouth corner) since local
     # details and the residual turn with the region rotation field; with per-vertex edge frames of the
     # fitted fine mesh, which is crumpled at the closed mouth (up to 175 degrees), 242 / 68.
     assert np.all(flips < 0.01 * len(tf))
@@ -222,7 +225,7 @@ def test_open_eyed_face_with_covered_holes(ict, ict_remesh3, mediapipe_face, tmp
     for eye in ("right_eye", "left_eye"):
         assert gap[eye][2] < 0.30 * gap[eye][0]
         assert abs(gap[eye][1] / gap[eye][0] - 1) < 0.05          # jaw open leaves the lids alone
-    # Jaw open parts the inner lips 4.3x (0.50 -> 2.16 cm, measured); a blink leaves them (1.00x).
+    # Jaw open parts the inner lips 4.3x (0.50 -> 2.18 cm, measured); a blink leaves them (1.00x).
     assert gap["inner_lip"][1] > 3 * gap["inner_lip"][0]
     assert abs(gap["inner_lip"][2] / gap["inner_lip"][0] - 1) < 0.05
     flips = _flipped(tv, out, tf)
@@ -231,8 +234,8 @@ def test_open_eyed_face_with_covered_holes(ict, ict_remesh3, mediapipe_face, tmp
     outside = _flipped(tv, out, tf[~cover])
     print("flipped faces per pose", flips.tolist(), "of", len(tf), "; outside the", int(cover.sum()),
           "triangles covering the eyes", outside.tolist())
-    # Measured 0 / 4 / 8 of 898 (the issue's bound: under 1%); the blink's 8 are all triangles covering
-    # the eyes, which collapse as the lids meet (20 with the contour's factor alone). Jaw open: 0.45%.
+    # Measured 0 / 3 / 8 of 898 (the issue's bound: under 1%); the blink's 8 are all triangles covering
+    # the eyes, which collapse as the lids meet (20 with the contour's factor alone). Jaw open: 0.33%.
     assert outside[2] == 0 and np.all(flips < 0.01 * len(tf))
     write_animation(tmp_path / "mediapipe.pc2", out.astype(np.float32))
     np.testing.assert_allclose(read_animation(tmp_path / "mediapipe.pc2"), out, rtol=0, atol=1e-5)

@@ -62,8 +62,9 @@ def test_ground_truth_open(retri_transfer, retri_identity, ict_remesh3, ict):
     # Measured: 99.8% covered, the rest (rim) within 0.3 target median edges.
     assert q.covered_fraction > 0.99
     assert np.percentile(d, 99) < 1e-6 and d.max() < 0.5
-    assert q.flipped_faces <= 30                    # measured 10 of 17,536 (mouth corners, ear rims)
-    assert q.landmark_max_rel < 0.015               # measured 0.94% of the diagonal (inner lip corner 64)
+    assert q.flipped_faces <= 30                    # measured 7 of 17,536 (mouth corners, ear rims)
+    assert q.landmark_max_rel < 0.015               # measured 0.67% of the diagonal (1.06% without the lip
+                                                    # contours densified)
     assert q.landmark_mean < 0.001 * q.diagonal     # measured 0.04%
     assert q.reached > 0.99 and rm.reach.min() > 0.99     # the source covers the whole target
     err = _source_map_errors(rm, t, ict)
@@ -316,3 +317,85 @@ def test_bundled_landmarks_and_regions(ict):
     assert all(reg["face"][i] for n, i in lm.items() if n not in jaw_outline)
     v, f, lps = lee_perry_smith()
     assert v.shape == (8838, 3) and f.shape == (17672, 3) and set(lps) == set(lm)
+
+
+def test_catmull_rom_closed_follows_a_circle():
+    """Samples of the closed centripetal Catmull-Rom curve through 12 points of a unit circle lie on the
+    circle to 0.5% (measured 0.17%) and, in order, strictly between their two landmarks."""
+    from warpwave.correspondence.contours import catmull_rom_closed
+
+    k = 12
+    a = 2 * np.pi * np.arange(k) / k
+    p = np.column_stack([np.cos(a), np.sin(a), np.zeros(k)])
+    c = catmull_rom_closed(p, 3)
+    assert c.shape == (k, 3, 3)
+    assert np.abs(np.linalg.norm(c[..., :2], axis=-1) - 1).max() < 0.005 and np.allclose(c[..., 2], 0)
+    step = np.mod(np.arctan2(c[..., 1], c[..., 0]) - a[:, None], 2 * np.pi)
+    assert (step > 0).all() and (step < 2 * np.pi / k).all() and (np.diff(step, axis=1) > 0).all()
+    assert catmull_rom_closed(p, 0).shape == (k, 0, 3)
+
+
+def test_contour_points_lie_on_both_faces(ict, retri_identity):
+    """The lip contours with all their names given yield 3 matched points per segment, on the source's
+    and the target's surface; a contour missing a name yields none."""
+    from warpwave.correspondence.contours import contour_points
+    from warpwave.correspondence.landmarks import resolve_pairs
+    from warpwave.data import LIP_CONTOURS
+
+    t = retri_identity
+    sv, sf = ict["neutral"], ict["faces"].astype(np.int64)
+    sq, tq = SurfaceQuery(sv, sf), SurfaceQuery(t["vertices"], t["faces"])
+    pairs = resolve_pairs(t["landmarks"], ict_landmarks(), len(sv), sf, len(t["vertices"]), t["faces"])
+    s, d, used = contour_points(pairs, LIP_CONTOURS, 3, sq, tq, sv, t["vertices"])
+    n = 3 * sum(len(c) for c in LIP_CONTOURS.values())
+    assert used == ["outer_lip", "inner_lip"] and s.shape == d.shape == (n, 3)
+    assert sq.closest(s)[3].max() < 1e-9 and tq.closest(d)[3].max() < 1e-9
+    # A matched pair lies apart as the contour's landmark pairs do (the identity is 2x the neutral's
+    # offset; measured 0.845 cm at most against 0.848 for the landmarks), not across the mouth.
+    lips = [pairs.names.index(n) for c in LIP_CONTOURS.values() for n in c]
+    lm_gap = np.linalg.norm(pairs.source[lips] @ sv - pairs.target[lips] @ t["vertices"], axis=1)
+    assert np.linalg.norm(s - d, axis=1).max() < 1.05 * lm_gap.max()
+    partial = {k: v for k, v in t["landmarks"].items() if k != "mp68_62"}
+    pairs = resolve_pairs(partial, ict_landmarks(), len(sv), sf, len(t["vertices"]), t["faces"])
+    s, d, used = contour_points(pairs, LIP_CONTOURS, 3, sq, tq, sv, t["vertices"])
+    assert used == ["outer_lip"] and len(s) == 3 * len(LIP_CONTOURS["outer_lip"])
+    assert contour_points(pairs, LIP_CONTOURS, 0, sq, tq, sv, t["vertices"])[2] == []
+
+
+def _ring(n: int, radius: float, phase: float = 0.0) -> np.ndarray:
+    a = phase + 2 * np.pi * np.arange(n) / n
+    return np.column_stack([radius * np.cos(a), radius * np.sin(a), np.zeros(n)])
+
+
+def test_rim_points_match_rims_by_arc_length():
+    """A 48-vertex source rim and a 20-vertex target rim (another phase, the other way round) of one unit
+    circle, 12 lid landmarks 0.1 outside: every source rim vertex goes to the target rim point at its own
+    angle, to 0.025 rad (measured 0.0124: a landmark 1.1 out projects onto a chord of the 20-gon up to
+    atan(1.1 tan(pi/20)) - pi/20 = 0.015 rad away from its own angle, onto the 48-gon's 0.0065), and on
+    the rim (the 20-gon's chords lie up to 0.012 inside the circle). A contour with a name missing, its
+    landmarks out of order, or no loop near them is left out."""
+    from warpwave.correspondence.contours import rim_points
+    from warpwave.correspondence.landmarks import LandmarkPairs
+
+    names = [f"l{k}" for k in range(12)]
+    lm = _ring(12, 1.1, 0.1)
+    src_rim = _ring(48, 1.0)
+    tgt = np.vstack([_ring(20, 1.0, 0.3)[::-1], lm])             # rim vertices 0..19, then the landmarks
+    tgt_loops = [np.arange(20)]
+    eye = sp.eye(12, format="csr")
+
+    def pairs(src_rows, tgt_rows):
+        return LandmarkPairs(src_rows, tgt_rows, names)
+
+    p = pairs(eye, sp.hstack([sp.csr_matrix((12, 20)), eye]).tocsr())
+    ids, pts, used = rim_points(p, {"eye": tuple(names)}, [np.arange(48)], src_rim, lm, tgt_loops, tgt)
+    assert used == ["eye"] and sorted(ids.tolist()) == list(range(48)) and pts.shape == (48, 3)
+    turn = np.angle(np.exp(1j * (np.arctan2(pts[:, 1], pts[:, 0]) - np.arctan2(src_rim[ids, 1], src_rim[ids, 0]))))
+    assert np.abs(turn).max() < 0.025
+    assert np.all(np.abs(np.linalg.norm(pts, axis=1) - 1) < 0.013)
+    # Left out: a name missing, landmarks out of the contour's order, landmarks far from every loop.
+    assert rim_points(p, {"eye": tuple(names) + ("l99",)}, [np.arange(48)], src_rim, lm, tgt_loops, tgt)[2] == []
+    shuffled = tuple(names[k] for k in (0, 2, 1, 3, 4, 5, 6, 7, 8, 9, 10, 11))
+    assert rim_points(p, {"eye": shuffled}, [np.arange(48)], src_rim, lm, tgt_loops, tgt)[2] == []
+    far = rim_points(p, {"eye": tuple(names)}, [np.arange(48)], src_rim + [0, 0, 5.0], lm, tgt_loops, tgt)
+    assert far[2] == [] and far[0].shape == (0,) and far[1].shape == (0, 3)

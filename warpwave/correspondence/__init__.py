@@ -27,8 +27,10 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
+from ..data import LID_CONTOURS, LIP_CONTOURS
 from ..mesh import validate_vertices
 from .closest import SurfaceQuery, barycentric, vertex_normals
+from .contours import contour_points, rim_points
 from .fit import FitOptions, nicp, similarity
 from .holes import harmonic_fill, inside_source_holes
 from .landmarks import MIN_LANDMARKS, LandmarkPairs, resolve_pairs
@@ -109,7 +111,8 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     # Each source landmark at its closest fine-mesh point. (Through the source's own map, pairs.source
     # @ source.T, measured worse on the re-triangulated identity: largest landmark residual 0.34 cm
     # against 0.23 cm, at the inner lip corners, and 17 flipped fine faces against 10.)
-    lm_rows = _rows_on_fine(pairs.source @ src_v, SurfaceQuery(x_src, ff), len(x_src))
+    fine_q = SurfaceQuery(x_src, ff)
+    lm_rows = _rows_on_fine(pairs.source @ src_v, fine_q, len(x_src))
 
     # Normalised frame: target landmark centroid at 0, target diagonal 1.
     centre, scale = lm_t.mean(axis=0), 1.0 / target.diagonal
@@ -124,7 +127,19 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     # mean 0.313 -> 0.297 ICT median edges); the projection accepts such a match for every vertex.
     rim_tol = target.median_edge * scale
     fit_rim_tol = np.where(h.topology(h.levels).vertex_boundary, rim_tol, 0.0)
-    x_fit, info = nicp(x0, ff, edges, lm_rows, lt, tq, fit_rim_tol, data_mask, edge_w, opts, progress)
+    # The lip contours densified and the lid rims both faces have matched along their length
+    # (contours.py): landmarks of the fit (the rims' scaled by rim_weight); the quality reports the given.
+    cs, ct, info_contours = contour_points(pairs, LIP_CONTOURS, opts.contour_samples, fine_q, tq, src_v, tv)
+    target_loops = [target.skin_index[np.asarray(lp)] for lp in target.topology.boundary_loops]
+    rim_ids, rim_t, info_rims = rim_points(pairs, LID_CONTOURS, h.topology(h.levels).boundary_loops, x_src,
+                                           src_v, target_loops, tv) if opts.rim_weight > 0 else (
+        np.zeros(0, dtype=np.int64), np.zeros((0, 3)), [])
+    rim_rows = sp.csr_matrix((np.full(len(rim_ids), opts.rim_weight), (np.arange(len(rim_ids)), rim_ids)),
+                             shape=(len(rim_ids), len(x_src)))
+    fit_rows = sp.vstack([lm_rows, _rows_on_fine(cs, fine_q, len(x_src)), rim_rows]).tocsr()
+    fit_points = np.vstack([lt, ct, opts.rim_weight * rim_t])
+    x_fit, info = nicp(x0, ff, edges, fit_rows, fit_points, tq, fit_rim_tol, data_mask, edge_w, opts, progress)
+    info["contours"], info["rims"] = info_contours, info_rims
 
     # Project onto the target; fine vertices without a valid target point keep the fitted position.
     x_new, face, covered, info["untangle_rounds"] = project_fine(

@@ -42,7 +42,12 @@ class FitOptions:
     landmark_weight: beta; gamma: weight of the translation column against the linear part;
     max_distance: rejection distance (fraction of the target diagonal) at the first and the last step
     (interpolated geometrically); min_normal_cos: cos of the largest normal angle of a match;
-    excluded_stiffness: edge weight multiplier in excluded regions."""
+    excluded_stiffness: edge weight multiplier in excluded regions; contour_samples: matched points
+    added between each two landmarks of a lip contour whose names are all given (0: none;
+    :mod:`.contours`); rim_weight: weight, relative to a landmark's, of each fine vertex of a lid rim
+    both faces have, matched along the rim (0: not matched; measured on the re-triangulated 2x
+    identity000: 1 and 0.25 gave the blink's mean error 1.69x / 1.65x the same-topology result's and
+    its worst vertex 6.5x / 6.9x, 0.5 1.67x / 6.6x; at 1 one face flips in the blink, the reference's 0)."""
 
     model: str = "displacement"
     stiffness: tuple = (100.0, 50.0, 20.0, 10.0, 5.0, 2.0, 1.0)
@@ -52,6 +57,8 @@ class FitOptions:
     max_distance: tuple = (0.08, 0.02)
     min_normal_cos: float = 0.5
     excluded_stiffness: float = 10.0
+    contour_samples: int = 3
+    rim_weight: float = 0.5
 
 
 def similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:

@@ -7,7 +7,7 @@ from importlib import resources
 import numpy as np
 
 __all__ = ["ict_face", "ict_shape_names", "ict_landmarks", "ict_regions", "ICT_VERTEX_COUNT", "LID_LANDMARK_PAIRS",
-           "lee_perry_smith"]
+           "LIP_CONTOURS", "LID_CONTOURS", "lee_perry_smith"]
 
 
 @lru_cache(maxsize=1)
@@ -46,6 +46,29 @@ LID_LANDMARK_PAIRS = {
     "eye_left": (("mp68_42_43", "mp68_47_42"), ("mp68_43", "mp68_47"), ("mp68_43_44", "mp68_46_47"),
                  ("mp68_44", "mp68_46"), ("mp68_44_45", "mp68_45_46")),
 }
+
+
+def _cycle(first: int, last: int) -> tuple[str, ...]:
+    """Multi-PIE points first..last and the midpoints between them, in contour order, closed."""
+    out = []
+    for k in range(first, last + 1):
+        out += [f"mp68_{k:02d}", f"mp68_{k:02d}_{k + 1 if k < last else first:02d}"]
+    return tuple(out)
+
+
+# The lip contours of :func:`ict_landmarks` as closed cycles of names, which the correspondence densifies
+# (correspondence/contours.py): Multi-PIE 48-59 (outer) and 60-67 (inner) with the midpoints between
+# them. The lids are not densified: measured on the re-triangulated 2x identity000 (0.5 cm edges), one
+# point per segment of the lid contours raised the blink's worst error from 7.8x to 9.4x the
+# same-topology result's (its lids are one or two triangles wide, so a curve point's projection says
+# little about where the lid margin lies).
+LIP_CONTOURS = {"outer_lip": _cycle(48, 59), "inner_lip": _cycle(60, 67)}
+# The lid contours as closed cycles, Multi-PIE 36-41 (the subject's right eye) and 42-47 with the
+# midpoints: where both faces have an eye hole beside them, the correspondence matches the two rims along
+# their length between the landmarks' projections (correspondence/contours.py, rim_points). Not the
+# mouth's: measured on the re-triangulated 2x identity000, matching the mouth holes' rims as well
+# took jaw open's worst vertex from 0.99x to 1.10x the same-topology result's and smile's 1.09x to 1.48x.
+LID_CONTOURS = {"eye_right": _cycle(36, 41), "eye_left": _cycle(42, 47)}
 
 
 @lru_cache(maxsize=1)
