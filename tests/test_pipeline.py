@@ -213,6 +213,26 @@ def test_the_nasal_septum_is_a_contact(ict_remesh3, ict):
     assert ours <= 1.1 * ref, (ours, ref)
 
 
+def test_sheets_are_searched_once_per_source(ict_remesh3, ict, monkeypatch):
+    """Retargeters onto several targets of one source share its sheet search (kept on the source
+    Remesh), and give the contact band they would give alone; a changed source neutral is searched anew."""
+    import warpwave.pipeline as pipeline
+
+    calls = []
+    real = pipeline.sheet_weights
+    monkeypatch.setattr(pipeline, "sheet_weights", lambda *a, **k: calls.append(1) or real(*a, **k))
+    ict_remesh3.__dict__.pop("_sheet_weights", None)
+    v = ict["neutral"]
+    bands = [ict_remesh3.retargeter(v + k * (ict_face("identity001")[0] - v)).contact_weights for k in (1.0, 2.0)]
+    assert len(calls) == 1
+    ict_remesh3.__dict__.pop("_sheet_weights")
+    again = ict_remesh3.retargeter(v + 2.0 * (ict_face("identity001")[0] - v)).contact_weights
+    assert len(calls) == 2 and np.array_equal(again, bands[1])
+    cached = next(iter(ict_remesh3._sheet_weights.values()))
+    key = pipeline._source_sheet_weights(ict_remesh3, v + 1e-3, ict["faces"], 0.1)
+    assert len(calls) == 3 and key.shape == cached.shape and not key.flags.writeable
+
+
 def test_blinking_lids_do_not_cross_beyond_the_reference(ict_remesh3, ict):
     """2x identity003's hole contour is 2.0% wider than the generic's, its lid margins 0.1%: the lids'
     factor is the smaller (FaceRetargeter._contact_band), so a full blink has no more self-intersecting
