@@ -45,25 +45,33 @@ __all__ = ["catmull_rom_closed", "contour_points", "rim_points", "RIM_REACH"]
 RIM_REACH = 0.25
 
 
+def _blend(pa: np.ndarray, pb: np.ndarray, ta: np.ndarray, tb: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(K, n, 3) the blend of pa at knot ta (K,) and pb at knot tb (K,) at parameters t (K, n, 1);
+    pa, pb are (K, 3) points or (K, n, 3) blends of the level below."""
+    pa, pb = (x if x.ndim == 3 else x[:, None] for x in (pa, pb))
+    ta, tb = ta[:, None, None], tb[:, None, None]
+    return ((tb - t) * pa + (t - ta) * pb) / (tb - ta)
+
+
 def catmull_rom_closed(points: np.ndarray, per_segment: int) -> np.ndarray:
     """(K, per_segment, 3) points strictly between landmark k and k + 1 (cyclic) on the closed
-    centripetal Catmull-Rom curve through ``points`` (K, 3), K >= 3, at equal steps of its knot parameter."""
+    centripetal Catmull-Rom curve through ``points`` (K, 3), K >= 3, at equal steps of its knot parameter
+    (Barry and Goldman's pyramid of blends)."""
     p = np.asarray(points, dtype=np.float64)
     p0, p1, p2, p3 = np.roll(p, 1, axis=0), p, np.roll(p, -1, axis=0), np.roll(p, -2, axis=0)
-    # Centripetal knots: steps of sqrt(chord); a tiny floor keeps coincident points from dividing by 0.
-    step = lambda a, b: np.maximum(np.linalg.norm(b - a, axis=1), 1e-12) ** 0.5   # noqa: E731
+
+    def step(a, b):           # centripetal knots: sqrt(chord); the floor keeps coincident points finite
+        return np.maximum(np.linalg.norm(b - a, axis=1), 1e-12) ** 0.5
+
     t0 = np.zeros(len(p))
     t1 = t0 + step(p0, p1)
     t2 = t1 + step(p1, p2)
     t3 = t2 + step(p2, p3)
     u = np.arange(1, per_segment + 1) / (per_segment + 1)
     t = (t1[:, None] + u[None] * (t2 - t1)[:, None])[..., None]                     # (K, n, 1)
-    k = lambda x: x[:, None, None]                                                   # noqa: E731
-    lerp = lambda pa, pb, ta, tb: ((k(tb) - t) * pa[:, None] + (t - k(ta)) * pb[:, None]) / k(tb - ta)  # noqa: E731
-    a1, a2, a3 = lerp(p0, p1, t0, t1), lerp(p1, p2, t1, t2), lerp(p2, p3, t2, t3)
-    b1 = ((k(t2) - t) * a1 + (t - k(t0)) * a2) / k(t2 - t0)
-    b2 = ((k(t3) - t) * a2 + (t - k(t1)) * a3) / k(t3 - t1)
-    return ((k(t2) - t) * b1 + (t - k(t1)) * b2) / k(t2 - t1)
+    a1, a2, a3 = _blend(p0, p1, t0, t1, t), _blend(p1, p2, t1, t2, t), _blend(p2, p3, t2, t3, t)
+    b1, b2 = _blend(a1, a2, t0, t2, t), _blend(a2, a3, t1, t3, t)
+    return _blend(b1, b2, t1, t2, t)
 
 
 def contour_points(pairs: LandmarkPairs, contours: dict, per_segment: int, source_query: SurfaceQuery,
