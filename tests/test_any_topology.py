@@ -118,9 +118,10 @@ def test_real_face_of_another_topology(ict, lps, tmp_path):
         ta, tb = _corresponded(rt, a), _corresponded(rt, b)
         gaps[name] = contour_gap(out, ta, tb)
     print({k: np.round(g, 4).tolist() for k, g in gaps.items()})
-    # Jaw open parts the closed lips (measured 0.052 -> 0.074: they part, but by about a tenth of the
-    # source's opening times s; the lid check, a blink within 30% of the neutral gap, is NOT met:
-    # measured 55% and 103% at these margins, so it is printed, not asserted).
+    # Jaw open parts the closed lips (measured 0.061 -> 0.081, 1.33x; 1.48x before the lip contours were
+    # densified: they part, but by about a tenth of the source's opening times s; the lid check,
+    # a blink within 30% of the neutral gap, is NOT met: measured 59% and 73% at these margins, so it is
+    # printed, not asserted).
     assert gaps["mouth"][1] > 1.2 * gaps["mouth"][0]
     # The scan's own inner-lip contour (its landmarks 60-67 and the points between them): jaw open parts
     # it by about 7x (measured 0.026 -> 0.19; the source's opening times s is 0.28 more). Its own lid
