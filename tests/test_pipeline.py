@@ -215,20 +215,21 @@ def test_the_nasal_septum_is_a_contact(ict_remesh3, ict):
 
 def test_sheets_are_searched_once_per_source(ict_remesh3, ict, monkeypatch):
     """Retargeters onto several targets of one source share its sheet search (kept on the source
-    Remesh), and give the contact band they would give alone; a changed source neutral is searched anew."""
+    Remesh with the holes' bands and lid margins), and give the contact band they would give alone; a
+    changed source neutral is searched anew."""
     import warpwave.pipeline as pipeline
 
     calls = []
     real = pipeline.sheet_weights
     monkeypatch.setattr(pipeline, "sheet_weights", lambda *a, **k: calls.append(1) or real(*a, **k))
-    ict_remesh3.__dict__.pop("_sheet_weights", None)
+    ict_remesh3.__dict__.pop("_source_contacts", None)
     v = ict["neutral"]
     bands = [ict_remesh3.retargeter(v + k * (ict_face("identity001")[0] - v)).contact_weights for k in (1.0, 2.0)]
     assert len(calls) == 1
-    ict_remesh3.__dict__.pop("_sheet_weights")
+    ict_remesh3.__dict__.pop("_source_contacts")
     again = ict_remesh3.retargeter(v + 2.0 * (ict_face("identity001")[0] - v)).contact_weights
     assert len(calls) == 2 and np.array_equal(again, bands[1])
-    cached = next(iter(ict_remesh3._sheet_weights.values()))
+    cached = next(w for k, w in ict_remesh3._source_contacts[1].items() if k[0] == "sheets")
     key = pipeline._source_sheet_weights(ict_remesh3, v + 1e-3, ict["faces"], 0.1)
     assert len(calls) == 3 and key.shape == cached.shape and not key.flags.writeable
 

@@ -268,8 +268,10 @@ class FaceRetargeter:
         cw_t = np.zeros(self.num_target_vertices)
         on_source = self.source.T @ self._fine_x0             # the source's own vertices, and
         on_target = self.source.T @ self._fine_y0             # their points on the target
-        margins = face_holes(self._x0, self.source_faces, ring=CONTACT_LID_MARGIN_RING)
-        for hole in contact_weights(self._x0, self.source_faces, per_hole=True):
+        x0, faces = self._x0, self.source_faces
+        cache = _source_cache(self.source, x0, faces)
+        margins = _cached(cache, "lid_margins", lambda: face_holes(x0, faces, ring=CONTACT_LID_MARGIN_RING))
+        for hole in _cached(cache, "holes", lambda: contact_weights(x0, faces, per_hole=True)):
             if hole.name == "mouth":
                 c = float(self.scale)
             else:
@@ -325,8 +327,7 @@ def lid_landmark_gap_ratio(pairs, source_neutral: np.ndarray, target_neutral: np
         return None
     if lid_pairs is None:
         from .data import LID_LANDMARK_PAIRS as lid_pairs
-    index = {n: k for k, n in enumerate(pairs.names)}
-    found = [(index[u], index[lo]) for u, lo in lid_pairs.get(hole, ()) if u in index and lo in index]
+    found = [r for r in (pairs.rows(pair) for pair in lid_pairs.get(hole, ())) if r is not None]
     if len(found) < 3:
         return None
     up, lo = np.array(found).T
@@ -468,21 +469,36 @@ def contact_weights(vertices: np.ndarray, faces: np.ndarray, band: float = CONTA
     return holes if per_hole else w
 
 
-def _source_sheet_weights(source, vertices: np.ndarray, faces: np.ndarray, reach: float) -> np.ndarray:
-    """:func:`sheet_weights` of a source face, kept on its ``Remesh`` so that retargeters onto several
-    targets share one search (27.7 s on a 148,402-vertex source, 2 cores): keyed by the reach and a
-    digest of the vertices and faces, so a changed neutral is searched anew."""
+def _source_cache(source, vertices: np.ndarray, faces: np.ndarray) -> dict:
+    """What the contact band computes from the source face alone (its holes' bands, the lid margins,
+    the sheets), kept on the source ``Remesh`` so that the retargeters of one source onto several
+    targets compute it once (the sheet search: 27.7 s on a 148,402-vertex source, 2 cores). Emptied
+    when the neutral or the faces change (a SHA-1 digest of both)."""
     import hashlib
 
     digest = hashlib.sha1(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
     digest.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
-    key = (float(reach), digest.hexdigest())
-    cache = source.__dict__.setdefault("_sheet_weights", {})
+    held = source.__dict__.get("_source_contacts")
+    if held is None or held[0] != digest.hexdigest():
+        held = source.__dict__["_source_contacts"] = (digest.hexdigest(), {})
+    return held[1]
+
+
+def _cached(cache: dict, key, compute):
+    """``cache[key]``, computed by ``compute()`` the first time."""
     if key not in cache:
-        cache.clear()                                 # one entry: a source has one neutral at a time
-        cache[key] = sheet_weights(vertices, faces, reach)
-        cache[key].setflags(write=False)
+        cache[key] = compute()
     return cache[key]
+
+
+def _source_sheet_weights(source, vertices: np.ndarray, faces: np.ndarray, reach: float) -> np.ndarray:
+    """:func:`sheet_weights` of a source face, once per source and reach (:func:`_source_cache`), read-only."""
+    def search():
+        w = sheet_weights(vertices, faces, reach)
+        w.setflags(write=False)
+        return w
+
+    return _cached(_source_cache(source, vertices, faces), ("sheets", float(reach)), search)
 
 
 def sheet_weights(vertices: np.ndarray, faces: np.ndarray, reach: float, plateau: float = CONTACT_PLATEAU,

@@ -127,19 +127,12 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     # mean 0.313 -> 0.297 ICT median edges); the projection accepts such a match for every vertex.
     rim_tol = target.median_edge * scale
     fit_rim_tol = np.where(h.topology(h.levels).vertex_boundary, rim_tol, 0.0)
-    # The lip contours densified and the lid rims both faces have matched along their length
-    # (contours.py): landmarks of the fit (the rims' scaled by rim_weight); the quality reports the given.
-    cs, ct, info_contours = contour_points(pairs, LIP_CONTOURS, opts.contour_samples, fine_q, tq, src_v, tv)
-    target_loops = [target.skin_index[np.asarray(lp)] for lp in target.topology.boundary_loops]
-    rim_ids, rim_t, info_rims = rim_points(pairs, LID_CONTOURS, h.topology(h.levels).boundary_loops, x_src,
-                                           src_v, target_loops, tv) if opts.rim_weight > 0 else (
-        np.zeros(0, dtype=np.int64), np.zeros((0, 3)), [])
-    rim_rows = sp.csr_matrix((np.full(len(rim_ids), opts.rim_weight), (np.arange(len(rim_ids)), rim_ids)),
-                             shape=(len(rim_ids), len(x_src)))
-    fit_rows = sp.vstack([lm_rows, _rows_on_fine(cs, fine_q, len(x_src)), rim_rows]).tocsr()
-    fit_points = np.vstack([lt, ct, opts.rim_weight * rim_t])
+    # The fit's landmarks: the given ones, the lip contours densified and the lid rims both faces have
+    # (contours.py); the quality reports the given ones alone.
+    fit_rows, fit_points, used = _fit_landmarks(pairs, lm_rows, lt, opts, fine_q, tq, src_v, tv,
+                                                h.topology(h.levels).boundary_loops, target)
     x_fit, info = nicp(x0, ff, edges, fit_rows, fit_points, tq, fit_rim_tol, data_mask, edge_w, opts, progress)
-    info["contours"], info["rims"] = info_contours, info_rims
+    info.update(used)
 
     # Project onto the target; fine vertices without a valid target point keep the fitted position.
     x_new, face, covered, info["untangle_rounds"] = project_fine(
@@ -281,6 +274,24 @@ def _rows_on_fine(points: np.ndarray, fine_q: SurfaceQuery, n: int) -> sp.csr_ma
     """(K, n) barycentric rows of the closest fine-mesh point of each point (K, 3)."""
     face, _, bary, _ = fine_q.closest(points)
     return bary_rows(face, bary, fine_q.f, n)
+
+
+def _fit_landmarks(pairs, lm_rows, lm_points, opts: FitOptions, fine_q: SurfaceQuery, target_q: SurfaceQuery,
+                   src_v, target_v, fine_loops, target: TargetMesh):
+    """The fit's landmark rows on the fine mesh (K', n) and their target points (K', 3): the given
+    landmarks, then the lip contours' points (:func:`.contours.contour_points`), then the lid rims'
+    fine vertices (:func:`.contours.rim_points`; rows and points times ``opts.rim_weight``, which
+    weights them in the fit's squared landmark term). Also the names of the contours and rims used."""
+    n = fine_q.v.shape[0]
+    cs, ct, contours = contour_points(pairs, LIP_CONTOURS, opts.contour_samples, fine_q, target_q, src_v, target_v)
+    rim_ids, rim_t, rims = np.zeros(0, dtype=np.int64), np.zeros((0, 3)), []
+    if opts.rim_weight > 0:
+        target_loops = [target.skin_index[np.asarray(lp)] for lp in target.topology.boundary_loops]
+        rim_ids, rim_t, rims = rim_points(pairs, LID_CONTOURS, fine_loops, fine_q.v, src_v, target_loops, target_v)
+    rim_rows = sp.csr_matrix((np.full(len(rim_ids), opts.rim_weight), (np.arange(len(rim_ids)), rim_ids)),
+                             shape=(len(rim_ids), n))
+    rows = sp.vstack([lm_rows, _rows_on_fine(cs, fine_q, n), rim_rows]).tocsr()
+    return rows, np.vstack([lm_points, ct, opts.rim_weight * rim_t]), {"contours": contours, "rims": rims}
 
 
 def _region_weights(source, regions, exclude, edges, stiff):

@@ -31,7 +31,6 @@ matched; the blink's mean error 1.84x -> 1.67x the same-topology result's, its w
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 from .closest import SurfaceQuery
 from .landmarks import LandmarkPairs
@@ -83,15 +82,14 @@ def contour_points(pairs: LandmarkPairs, contours: dict, per_segment: int, sourc
     source_vertices (V_s, 3), target_vertices (V_t, 3): the meshes ``pairs``' rows index.
     Returns (source points (M, 3), target points (M, 3), contour names used); M = 0 when none apply.
     """
-    index = {n: i for i, n in enumerate(pairs.names)}
     src, tgt, used = [], [], []
     for name, cycle in contours.items():
-        if per_segment <= 0 or not all(n in index for n in cycle):
+        rows = pairs.rows(cycle)
+        if per_segment <= 0 or rows is None:
             continue
-        rows = [index[n] for n in cycle]
         for side, mesh_rows, verts, query in ((src, pairs.source, source_vertices, source_query),
                                               (tgt, pairs.target, target_vertices, target_query)):
-            curve = catmull_rom_closed(sp.csr_matrix(mesh_rows[rows]) @ verts, per_segment).reshape(-1, 3)
+            curve = catmull_rom_closed(mesh_rows[rows] @ verts, per_segment).reshape(-1, 3)
             side.append(_on_surface(query, curve))
         used.append(name)
     if not used:
@@ -169,14 +167,13 @@ def rim_points(pairs: LandmarkPairs, contours: dict, source_loops: list, source_
     A contour is left out when one of its names is missing, when either face has no loop near all its
     landmarks, or when its landmarks' order along a rim is not the contour's order (either way round).
     """
-    index = {n: i for i, n in enumerate(pairs.names)}
     ids, pts, used = [], [], []
     for name, cycle in contours.items():
-        if not all(n in index for n in cycle):
+        rows = pairs.rows(cycle)
+        if rows is None:
             continue
-        rows = [index[n] for n in cycle]
-        src = _rim_of(sp.csr_matrix(pairs.source[rows]) @ source_vertices, source_loops, source_fine)
-        tgt = _rim_of(sp.csr_matrix(pairs.target[rows]) @ target_vertices, target_loops, target_vertices)
+        src = _rim_of(pairs.source[rows] @ source_vertices, source_loops, source_fine)
+        tgt = _rim_of(pairs.target[rows] @ target_vertices, target_loops, target_vertices)
         if src is None or tgt is None:
             continue
         (s_loop, s_arc, s_fw), (t_loop, t_arc, t_fw) = src, tgt

@@ -30,6 +30,14 @@ class LandmarkPairs:
     def __len__(self) -> int:
         return len(self.names)
 
+    def rows(self, names) -> list[int] | None:
+        """The rows of ``names`` in order, or None when one of them is not among the pairs."""
+        index = self.__dict__.get("_index")
+        if index is None:
+            index = {n: k for k, n in enumerate(self.names)}
+            object.__setattr__(self, "_index", index)          # frozen: a cache, not a field
+        return [index[n] for n in names] if all(n in index for n in names) else None
+
 
 def _point(value, name: str, side: str, nv: int, faces: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """One landmark -> (vertex ids, weights)."""
