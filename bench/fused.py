@@ -310,10 +310,29 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                         res["batch"].append(r)
                         log(f"  host {cname} {pname}: {r['frames_per_s']:.0f} frames/s "
                             f"({100 * r['of_pinned_copies']:.0f}% of the pinned copies' rate)")
+                # The caller's arrays page-locked in place (warp_bridge/register.py): registered on the
+                # first call (timed alone), then read and written by DMA with no staging copy.
+                adapter = multi._arrays.host
+                adapter.register_host = True
+                t = time.perf_counter()
+                multi.retarget(x, out=out)
+                first = time.perf_counter() - t
+                m = measure(lambda: multi.retarget(x, out=out), min_repeats=2, max_repeats=3, budget_s=0.1)
+                adapter.register_host = False
+                r = _row(plan, f"warp {dev.alias} batch, numpy in/out, out=, registered in place, multi", str(dev),
+                         hf, m, bw)
+                r["of_pinned_copies"] = r["frames_per_s"] / (hf / copies)
+                r["first_call_s"] = first
+                res["batch"].append(r)
+                log(f"  host numpy out= registered in place, multi: {r['frames_per_s']:.0f} frames/s "
+                    f"({100 * r['of_pinned_copies']:.0f}% of the pinned copies' rate; first call {first:.3f} s)")
+                reg_ok = bool(np.array_equal(out[:64], multi.retarget(x[:64])))
                 check = auto.retarget(x[:64])
                 res["agreement"].append(dict(workload=plan.name, path="pinned in/out and numpy out= equal numpy in/out",
                                              equal=bool(np.array_equal(pin_out.numpy()[:64], check)
                                                         and np.array_equal(out[:64], check))))
+                res["agreement"].append(dict(workload=plan.name, path="numpy out= registered equals numpy in/out",
+                                             equal=reg_ok))
                 del pin_in, pin_out, out, x
 
         section(batch, f"{plan.name} batch")

@@ -138,6 +138,38 @@ def test_host_adapter_round_trip_and_checks(adapters):
         adapters.apply(x, V, V, "X", _copy, out=wp.zeros((7, V), dtype=wp.int32, device="cpu"))
 
 
+def test_registered_host_arrays_round_trip_and_are_released(adapters):
+    """CUDA: the caller's float32 input and out= page-locked in place (register.py) give the staged
+    result, each array registered once, and unregistered when it is freed. cpu: nothing to register."""
+    import gc
+
+    from warpwave.warp_bridge import register as R
+
+    x = _frames().astype(np.float32)
+    out = np.zeros_like(x)
+    host = adapters.host
+    host.register_host = True
+    before = R.registered_count()
+    assert adapters.apply(x, V, V, "X", _copy, out=out) is out and np.array_equal(out, x)
+    assert adapters.apply(x[1:], V, V, "X", _copy, out=out[1:]) is not None and np.array_equal(out, x)
+    if adapters.device.is_cpu:
+        assert R.registered_count() == before                # the cpu adapter stages nothing
+        return
+    assert R.registered_count() == before + 2              # x and out, once each (views share them)
+    del x, out
+    gc.collect()
+    assert R.registered_count() == before
+
+
+def test_registration_needs_memory_numpy_owns():
+    """Only an array NumPy owns (or a view of one) can be registered: foreign memory is staged."""
+    from warpwave.warp_bridge.register import _owner
+
+    a = np.zeros((4, 3), np.float32)
+    assert _owner(a) is a and _owner(a[1:]) is a and _owner(a.reshape(-1)) is a
+    assert _owner(np.frombuffer(bytearray(48), dtype=np.float32)) is None
+
+
 def test_warp_and_dlpack_adapter_keep_the_style(adapters):
     x = _frames(5).astype(np.float32)
     dev = adapters.device

@@ -14,6 +14,7 @@ import warp as wp
 
 from .host import HostArrays
 from .launch import available_cores
+from .register import register
 
 
 class NumpyCuda(HostArrays):
@@ -22,6 +23,15 @@ class NumpyCuda(HostArrays):
     def __init__(self, device, cpu_threads: int, max_chunk_bytes: int):
         super().__init__(device, cpu_threads, max_chunk_bytes)
         self._staging = {}
+        # Page-lock the caller's float32 C-contiguous NumPy input and ``out=`` in place (register.py)
+        # and copy them by DMA instead of through the staging buffers. Off until measured on a card.
+        self.register_host = False
+
+    def _registered_view(self, a: np.ndarray, v: int):
+        """(F, v) vec3 warp view of ``a`` after registering it, or None (staged instead)."""
+        if not (self.register_host and a.dtype == np.float32 and a.flags.c_contiguous and register(a, self.device)):
+            return None
+        return wp.array(a.reshape(-1, v, 3), dtype=wp.vec3, device="cpu", copy=False)
 
     def host_copy_threads(self) -> int:
         return min(8, available_cores())
@@ -60,6 +70,10 @@ class NumpyCuda(HostArrays):
         """x (F, V_in, 3) real -> out (F, V_out, 3) float32, in chunks on three streams (copy in,
         compute, copy out), two buffer sets, so the copies of one chunk overlap the compute of the next.
         ``src_pinned``, ``out_pinned``: the (F, V) vec3 warp views of pinned host arrays, or None."""
+        if src_pinned is None:
+            src_pinned = self._registered_view(x, v_in)
+        if out_pinned is None:
+            out_pinned = self._registered_view(out, v_out)
         chunks = self.ranges(x.shape[0], max(v_in, v_out))[0]
         rows = chunks[0][1] - chunks[0][0]
         direct_in = src_pinned is not None and x.dtype == np.float32

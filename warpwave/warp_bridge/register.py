@@ -1,0 +1,78 @@
+"""The caller's own host arrays page-locked in place (``cuMemHostRegister``), so a CUDA pipeline copies
+them by DMA with no staging copy (issue 14).
+
+An array is registered once, on first use, and stays registered until the array that owns its memory
+is freed (a :func:`weakref.finalize` unregisters it first). Registration pins every page, which
+costs time per GiB (``tools/probe_host_register.py`` measures it), so it pays where the same arrays
+are passed again (a caller's ``out=``, a reused frame buffer). Arrays whose memory NumPy does not own
+(a view of a ``bytes`` object, a memory map), or a driver that refuses, are not registered: the caller
+then keeps the staging path.
+"""
+from __future__ import annotations
+
+import ctypes
+import threading
+import weakref
+
+import numpy as np
+
+__all__ = ["register", "registered_count"]
+
+_CU_MEMHOSTREGISTER_PORTABLE = 0x01
+_lock = threading.Lock()
+_registered: dict[int, int] = {}         # owner's data pointer -> bytes registered
+_driver = None
+
+
+def _cuda():
+    """libcuda's two entry points, or None where the driver library cannot be loaded."""
+    global _driver
+    if _driver is None:
+        try:
+            lib = ctypes.CDLL("libcuda.so.1")
+            lib.cuMemHostRegister_v2.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_uint]
+            lib.cuMemHostUnregister.argtypes = [ctypes.c_void_p]
+            _driver = lib
+        except (OSError, AttributeError):
+            _driver = False
+    return _driver or None
+
+
+def _owner(a: np.ndarray) -> np.ndarray | None:
+    """The ndarray that owns ``a``'s memory (walking views), or None if NumPy does not own it."""
+    while isinstance(a.base, np.ndarray):
+        a = a.base
+    return a if a.base is None and a.flags.owndata else None
+
+
+def _unregister(lib, ptr: int) -> None:
+    with _lock:
+        if _registered.pop(ptr, None) is not None:
+            lib.cuMemHostUnregister(ctypes.c_void_p(ptr))
+
+
+def register(a: np.ndarray, device) -> bool:
+    """Page-lock the memory of ``a`` (any view into an array NumPy owns) for ``device``'s context; True
+    when it is (now or already) registered, False where it cannot be (the caller stages instead)."""
+    import warp as wp
+
+    lib = _cuda()
+    owner = _owner(a)
+    if lib is None or owner is None or owner.nbytes == 0:
+        return False
+    ptr, size = int(owner.ctypes.data), int(owner.nbytes)
+    with _lock:
+        if ptr in _registered:
+            return _registered[ptr] >= size
+        with wp.ScopedDevice(device):       # its context current on this thread
+            rc = lib.cuMemHostRegister_v2(ctypes.c_void_p(ptr), ctypes.c_size_t(size), _CU_MEMHOSTREGISTER_PORTABLE)
+        if rc != 0:
+            return False
+        _registered[ptr] = size
+    weakref.finalize(owner, _unregister, lib, ptr)
+    return True
+
+
+def registered_count() -> int:
+    """Arrays registered now (for tests and benchmarks)."""
+    return len(_registered)
