@@ -11,7 +11,7 @@ Data flows one way: ``warpwave.kernels`` (kernel code) <- this package (tables, 
 - :mod:`.arrays`: array kinds and the shape and dtype checks shared by the adapters.
 - :mod:`.host`, :mod:`.pinned`, :mod:`.device`: one adapter per array kind (NumPy on the cpu device,
   NumPy through pinned buffers on CUDA, warp arrays / DLPack, torch tensors); :mod:`.adapters`
-  picks one per call.
+  picks one per call; :mod:`.register` page-locks a caller's NumPy arrays in place for the CUDA one.
 - :mod:`.graphs`: the preview's one-frame buffers and CUDA graphs.
 - :mod:`.runner`: what the front ends share; :mod:`.wavelets` (``WarpWavelets``,
   ``WarpSubdivision``), :mod:`.fused` (the fused kernel's tables and block shape) and
