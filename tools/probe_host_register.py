@@ -4,7 +4,6 @@ host path copies them by DMA with no staging copy, and what does registering cos
 Prints one JSON line: registration seconds per GiB, and H2D + D2H GB/s from pageable, registered and
 Warp-pinned host memory, each the median of 5 rounds. Usage: python tools/probe_host_register.py [GiB]
 """
-import ctypes
 import json
 import sys
 import time
@@ -12,16 +11,12 @@ import time
 import numpy as np
 import warp as wp
 
+from warpwave.warp_bridge import register as R
+
 
 def main(gib: float = 1.0) -> int:
     wp.init()
     dev = wp.get_device("cuda:0")
-    wp.zeros(1, device=dev)                         # the primary context is made and current
-    cuda = ctypes.CDLL("libcuda.so.1")
-    ctx = ctypes.c_void_p()
-    cuda.cuCtxGetCurrent(ctypes.byref(ctx))
-    if not ctx.value:
-        cuda.cuCtxPushCurrent_v2(ctypes.c_void_p(dev.context))
     n = int(gib * (1 << 30)) // 12
     host_in = np.random.default_rng(0).random((n, 3), dtype=np.float32)
     host_out = np.empty_like(host_in)
@@ -41,18 +36,15 @@ def main(gib: float = 1.0) -> int:
         return 2 * host_in.nbytes / float(np.median(ts)) / 1e9
 
     res = dict(gib=gib, pageable_gbps=rate(host_in, host_out))
-    reg = cuda.cuMemHostRegister_v2
-    reg.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_uint]
     t = time.perf_counter()
-    r1 = reg(host_in.ctypes.data, host_in.nbytes, 0)
-    r2 = reg(host_out.ctypes.data, host_out.nbytes, 0)
-    res["register_rc"] = [int(r1), int(r2)]
+    ok = [R.register(host_in, dev), R.register(host_out, dev)]      # warpwave's own registration
+    res["registered"] = ok
     res["register_s_per_gib"] = (time.perf_counter() - t) / (2 * gib)
-    if r1 == 0 and r2 == 0:
+    if all(ok):
         res["registered_gbps"] = rate(host_in, host_out)
         t = time.perf_counter()
-        cuda.cuMemHostUnregister(ctypes.c_void_p(host_in.ctypes.data))
-        cuda.cuMemHostUnregister(ctypes.c_void_p(host_out.ctypes.data))
+        for a in (host_in, host_out):
+            R._unregister(R._cuda(), int(a.ctypes.data))
         res["unregister_s_per_gib"] = (time.perf_counter() - t) / (2 * gib)
     p_in = wp.array(host_in, dtype=wp.vec3, device="cpu", pinned=True)
     p_out = wp.empty(n, dtype=wp.vec3, device="cpu", pinned=True)

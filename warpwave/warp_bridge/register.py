@@ -15,6 +15,7 @@ import threading
 import weakref
 
 import numpy as np
+import warp as wp
 
 __all__ = ["register", "registered_count"]
 
@@ -54,8 +55,6 @@ def _unregister(lib, ptr: int) -> None:
 def register(a: np.ndarray, device) -> bool:
     """Page-lock the memory of ``a`` (any view into an array NumPy owns) for ``device``'s context; True
     when it is (now or already) registered, False where it cannot be (the caller stages instead)."""
-    import warp as wp
-
     lib = _cuda()
     owner = _owner(a)
     if lib is None or owner is None or owner.nbytes == 0:
