@@ -1,7 +1,8 @@
 """Ground truth for the correspondence between faces of different topology (issue 13).
 
-``retriangulated_identity(ict, closed=False)`` builds an ICT identity (``neutral + 2 (identity000 -
-neutral)``) re-triangulated by gpytoolbox's isotropic remesher (Botsch & Kobbelt; MIT) to about 3,400
+``retriangulated_identity(ict, closed=False, identity="identity000", factor=2.0)`` builds an ICT identity
+(``neutral + factor (identity - neutral)``; the suite's fixtures use 2x identity000, bench/any_topology.py
+all four) re-triangulated by gpytoolbox's isotropic remesher (Botsch & Kobbelt; MIT) to about 3,400
 vertices (``closed=True``: the mouth and eye holes filled first by fans; ``closed="bag"``: by bags folding
 inwards, as a whole head's mouth bag and eye pockets do), and returns a dict:
 
@@ -20,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+GT_SIDE_TOL = 0.1        # cm
+GT_AGAINST_COS = -0.5
 EDGE = 0.5      # target edge length (cm): ~2x ICT's median edge of the 2x identity, ~3,400 vertices
 
 
@@ -57,23 +60,39 @@ def _bag_holes(v: np.ndarray, f: np.ndarray, loops: list[np.ndarray], depth: flo
     return np.vstack(vs), np.vstack(fs)
 
 
-def retriangulated_identity(ict: dict, closed: bool | str = False) -> dict:
+def retriangulated_identity(ict: dict, closed: bool | str = False, identity: str = "identity000",
+                            factor: float = 2.0, edge: float = EDGE) -> dict:
+    """``ict``: the bundled shapes by name ("neutral", "faces", ``identity``); the target is
+    ``neutral + factor (identity - neutral)`` re-triangulated to ``edge`` cm edges."""
     import gpytoolbox as gp
 
-    from warpwave.correspondence.closest import SurfaceQuery
+    from warpwave.correspondence.closest import SurfaceQuery, vertex_normals
     from warpwave.data import ict_landmarks
     from warpwave.mesh import MeshTopology
 
     v, f = ict["neutral"], ict["faces"].astype(np.int64)
-    x = v + 2.0 * (ict["identity000"] - v)
+    x = v + factor * (ict[identity] - v)
     src_v, src_f = x, f
     if closed:
         loops = sorted(MeshTopology.from_faces(f).boundary_loops, key=len)[:-1]     # not the outer rim
         src_v, src_f = (_bag_holes if closed == "bag" else _fill_holes)(x, f, loops)
-    tv, tf = gp.remesh_botsch(src_v, src_f.astype(np.int32), i=10, h=EDGE, project=True)
+    tv, tf = gp.remesh_botsch(src_v, src_f.astype(np.int32), i=10, h=edge, project=True)
     tf = tf.astype(np.int64)
-    face, _, bary, _ = SurfaceQuery(src_v, src_f).closest(tv)
-    valid = face < len(f)
+    # Each target vertex's point on the identity: the closest one, unless that faces against the
+    # vertex's own surface and one that does not lies within GT_SIDE_TOL. Where 2x an identity presses its
+    # lips into each other the remesher can put a lower-lip vertex onto the upper lip's face (2x
+    # identity001: cosine -0.62 between the two normals, the lower lip 0.35 mm away, 2.5 cm apart at jaw
+    # open). Only such clear cases: at the lid margins and the filled seams the vertex normals of 0.5 cm
+    # facets tilt by up to 100 degrees from the surface under them (cosine down to -0.3) with no other
+    # sheet there.
+    sq = SurfaceQuery(src_v, src_f)
+    face, _, bary, _ = sq.closest(tv)
+    vn = vertex_normals(tv, tf)
+    nface, _, nbary, ndist = sq.closest(tv, vn, min_cos=0.0)
+    against = np.einsum("ij,ij->i", sq.normals[face], vn) < GT_AGAINST_COS
+    take = against & (nface >= 0) & (ndist < GT_SIDE_TOL)
+    face[take], bary[take] = nface[take], nbary[take]
+    valid = (face >= 0) & (face < len(f))
     face = np.where(valid, face, 0)
     tq = SurfaceQuery(tv, tf)
     lm = {}

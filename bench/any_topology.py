@@ -1,0 +1,133 @@
+"""Retarget quality onto faces of another topology (issue 13's ground truth) on several ICT identities.
+
+    python -m bench.any_topology [--identities 0,1,2,3] [--factor 2] [--variants open,closed] [--edge 0.5]
+
+For each identity ``i`` and variant, the target is ``neutral + factor (identity_i - neutral)``
+re-triangulated by gpytoolbox's isotropic remesher to ``--edge`` cm edges (``closed``: the mouth and eye
+holes filled first), as ``tests/conftest_correspond.py`` builds it for the suite (which uses identity000
+alone). The bundled ICT landmarks are put on it, the generic neutral's remesh is corresponded to it
+(``Remesh.transfer``) and the poses of :data:`bench.quality.POSES` are retargeted onto it. The reference
+is ICT's linear model at the target's vertices (their barycentric points on the identity); the baseline
+is the same-topology retarget onto the identity, sampled at the same points. Per pose: mean and max
+relative error (mean|e| / mean|d|, max|e| / max|d|) of both, their ratios (the issue's bound: 1.5x),
+and faces flipped against the reference's own count, on the faces of ICT surface (a closed variant's
+hole fills have no reference; the faces flipped there are reported apart).
+
+Prints a table and writes ``bench/out/any_topology.json``. Needs the ``test`` extra (gpytoolbox).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if __package__ in (None, ""):
+    sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))          # the ground truth builder (conftest_correspond)
+
+from bench.quality import errors, pose_frames  # noqa: E402
+from warpwave.data import ict_face  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "out"
+BOUND = 1.5              # the issue's bound on both ratios
+
+
+def flipped(x0: np.ndarray, x: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(P,) faces of ``x`` (P, V, 3) turned against the same face of ``x0`` (V, 3)."""
+    def normals(p):
+        return np.cross(p[..., faces[:, 1], :] - p[..., faces[:, 0], :], p[..., faces[:, 2], :] - p[..., faces[:, 0], :])
+    return ((normals(x0)[None] * normals(x)).sum(axis=-1) < 0).sum(axis=-1)
+
+
+def study(remesh, identities=(0, 1, 2, 3), factor=2.0, variants=("open", "closed"), edge=0.5, progress=None):
+    """One row per (identity, variant, pose); see the module docstring."""
+    from conftest_correspond import gt_points, retriangulated_identity
+    from warpwave.pipeline import FaceRetargeter
+
+    v, f = ict_face()
+    names, frames = pose_frames(v)
+    delta = frames - v[None]
+    rows = []
+    for i in identities:
+        name = f"identity{i:03d}"
+        shapes = {"neutral": v, "faces": f, name: ict_face(name)[0]}
+        same = None
+        for variant in variants:
+            t0 = time.perf_counter()
+            truth = retriangulated_identity(shapes, closed=variant == "closed", identity=name, factor=factor,
+                                            edge=edge)
+            t1 = time.perf_counter()
+            target = remesh.transfer(truth["vertices"], truth["faces"], truth["landmarks"])
+            t2 = time.perf_counter()
+            out = FaceRetargeter(remesh, target).retarget(frames)
+            ident = truth["identity"]
+            if same is None:
+                same = remesh.retargeter(ident).retarget(frames)
+            ref = np.stack([gt_points(truth, f, ident + d) for d in delta])
+            base = np.stack([gt_points(truth, f, s) for s in same])
+            ok, tv, tf = truth["gt_valid"], truth["vertices"], truth["faces"]
+            mean, mx = errors(out[:, ok], ref[:, ok], tv[ok])
+            bmean, bmx = errors(base[:, ok], ref[:, ok], tv[ok])
+            # The reference exists on faces of ICT surface only (not on a closed variant's hole fills).
+            real = ok[tf].all(axis=1)
+            flips, ref_flips = flipped(tv, out, tf[real]), flipped(tv, ref, tf[real])
+            flips_fill = flipped(tv, out, tf[~real])
+            q = target.quality
+            for p, pose in enumerate(names):
+                rows.append({
+                    "identity": i, "factor": factor, "variant": variant, "edge_cm": edge, "pose": pose,
+                    "target_vertices": int(len(tv)), "rel_mean": float(mean[p]), "rel_max": float(mx[p]),
+                    "same_rel_mean": float(bmean[p]), "same_rel_max": float(bmx[p]),
+                    "mean_ratio": float(mean[p] / bmean[p]), "max_ratio": float(mx[p] / bmx[p]),
+                    "flipped": int(flips[p]), "flipped_ref": int(ref_flips[p]), "flipped_on_fills": int(flips_fill[p]),
+                    "landmark_max_rel": float(q.landmark_max_rel), "correspondence_s": t2 - t1,
+                    "build_target_s": t1 - t0})
+            if progress:
+                progress(i, variant)
+    return rows
+
+
+def print_table(rows: list[dict]) -> None:
+    print(f"{'target':<22} {'pose':<16} {'mean':>7} {'same':>7} {'ratio':>6} {'max':>7} {'same':>7} {'ratio':>6} "
+          f"{'flip':>5} {'ref':>4} {'fill':>4}")
+    for r in rows:
+        tag = f"id{r['identity']:03d} x{r['factor']:g} {r['variant']} ({r['target_vertices']})"
+        mark = lambda x: "*" if x > BOUND else " "   # noqa: E731
+        print(f"{tag:<22} {r['pose']:<16} {r['rel_mean']:>7.4f} {r['same_rel_mean']:>7.4f} {r['mean_ratio']:>5.2f}"
+              f"{mark(r['mean_ratio'])} {r['rel_max']:>7.4f} {r['same_rel_max']:>7.4f} {r['max_ratio']:>5.2f}"
+              f"{mark(r['max_ratio'])} {r['flipped']:>5d} {r['flipped_ref']:>4d} {r['flipped_on_fills']:>4d}")
+    within = sum(r["mean_ratio"] <= BOUND and r["max_ratio"] <= BOUND and r["flipped"] <= r["flipped_ref"] for r in rows)
+    print(f"* over the issue's {BOUND}x. Within the bound (mean, max and flips): {within} of {len(rows)} "
+          "target-pose pairs.")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--identities", default="0,1,2,3")
+    ap.add_argument("--factor", type=float, default=2.0)
+    ap.add_argument("--variants", default="open,closed")
+    ap.add_argument("--edge", type=float, default=0.5)
+    ap.add_argument("--levels", type=int, default=3)
+    ap.add_argument("--out", default=str(OUT / "any_topology.json"))
+    a = ap.parse_args(argv)
+    from warpwave import remesh
+
+    v, f = ict_face()
+    rm = remesh(v, f, levels=a.levels)
+    rows = study(rm, [int(x) for x in a.identities.split(",")], a.factor, tuple(a.variants.split(",")), a.edge,
+                 progress=lambda i, var: print(f"identity{i:03d} {var} done", file=sys.stderr, flush=True))
+    print_table(rows)
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"meta": {"date": time.strftime("%Y-%m-%d"), "levels": a.levels}, "rows": rows}, indent=1))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
