@@ -10,8 +10,11 @@ alone). The bundled ICT landmarks are put on it, the generic neutral's remesh is
 is ICT's linear model at the target's vertices (their barycentric points on the identity); the baseline
 is the same-topology retarget onto the identity, sampled at the same points. Per pose: mean and max
 relative error (mean|e| / mean|d|, max|e| / max|d|) of both, their ratios (the issue's bound: 1.5x),
-and faces flipped against the reference's own count, on the faces of ICT surface (a closed variant's
-hole fills have no reference; the faces flipped there are reported apart).
+faces flipped against the reference's own count, on the faces of ICT surface (a closed variant's
+hole fills have no reference; the faces flipped there are reported apart), and the roughness of the
+displacements against the reference's (:func:`roughness`, the largest difference between a vertex's
+displacement and its ring's mean: where a worst vertex is far off but the roughness is the
+reference's, the error is a smooth shift, not a spike).
 
 Prints a table and writes ``bench/out/any_topology.json``. Needs the ``test`` extra (gpytoolbox).
 """
@@ -42,6 +45,23 @@ def flipped(x0: np.ndarray, x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     def normals(p):
         return np.cross(p[..., faces[:, 1], :] - p[..., faces[:, 0], :], p[..., faces[:, 2], :] - p[..., faces[:, 0], :])
     return ((normals(x0)[None] * normals(x)).sum(axis=-1) < 0).sum(axis=-1)
+
+
+def roughness(x0: np.ndarray, x: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(P,) largest |d - mean of d over the 1-ring| of the displacements d = x (P, V, 3) - x0 (V, 3), over
+    the vertices ``mask`` (V,) bool whose ring lies in ``mask`` too: a spike or a tear shows here."""
+    import scipy.sparse as sp
+
+    e = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1), axis=0)
+    n = len(x0)
+    adj = sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
+    deg = np.maximum(np.asarray(adj.sum(axis=1)).ravel(), 1)
+    inside = mask & (adj @ (~mask).astype(np.float64) == 0)
+    out = []
+    for xp in x:
+        d = xp - x0
+        out.append(np.linalg.norm(d - (adj @ d) / deg[:, None], axis=1)[inside].max())
+    return np.asarray(out)
 
 
 def study(remesh, identities=(0, 1, 2, 3), factor=2.0, variants=("open", "closed"), edge=0.5, progress=None):
@@ -77,6 +97,7 @@ def study(remesh, identities=(0, 1, 2, 3), factor=2.0, variants=("open", "closed
             real = ok[tf].all(axis=1)
             flips, ref_flips = flipped(tv, out, tf[real]), flipped(tv, ref, tf[real])
             flips_fill = flipped(tv, out, tf[~real])
+            rough, rough_ref = roughness(tv, out, tf, ok), roughness(tv, ref, tf, ok)
             q = target.quality
             for p, pose in enumerate(names):
                 rows.append({
@@ -85,6 +106,7 @@ def study(remesh, identities=(0, 1, 2, 3), factor=2.0, variants=("open", "closed
                     "same_rel_mean": float(bmean[p]), "same_rel_max": float(bmx[p]),
                     "mean_ratio": float(mean[p] / bmean[p]), "max_ratio": float(mx[p] / bmx[p]),
                     "flipped": int(flips[p]), "flipped_ref": int(ref_flips[p]), "flipped_on_fills": int(flips_fill[p]),
+                    "roughness": float(rough[p]), "roughness_ref": float(rough_ref[p]),
                     "landmark_max_rel": float(q.landmark_max_rel), "correspondence_s": t2 - t1,
                     "build_target_s": t1 - t0})
             if progress:
@@ -94,13 +116,13 @@ def study(remesh, identities=(0, 1, 2, 3), factor=2.0, variants=("open", "closed
 
 def print_table(rows: list[dict]) -> None:
     print(f"{'target':<22} {'pose':<16} {'mean':>7} {'same':>7} {'ratio':>6} {'max':>7} {'same':>7} {'ratio':>6} "
-          f"{'flip':>5} {'ref':>4} {'fill':>4}")
+          f"{'flip':>5} {'ref':>4} {'fill':>4} {'rough':>6}")
     for r in rows:
         tag = f"id{r['identity']:03d} x{r['factor']:g} {r['variant']} ({r['target_vertices']})"
         mark = lambda x: "*" if x > BOUND else " "   # noqa: E731
         print(f"{tag:<22} {r['pose']:<16} {r['rel_mean']:>7.4f} {r['same_rel_mean']:>7.4f} {r['mean_ratio']:>5.2f}"
               f"{mark(r['mean_ratio'])} {r['rel_max']:>7.4f} {r['same_rel_max']:>7.4f} {r['max_ratio']:>5.2f}"
-              f"{mark(r['max_ratio'])} {r['flipped']:>5d} {r['flipped_ref']:>4d} {r['flipped_on_fills']:>4d}")
+              f"{mark(r['max_ratio'])} {r['flipped']:>5d} {r['flipped_ref']:>4d} {r['flipped_on_fills']:>4d} {r['roughness'] / r['roughness_ref']:>5.2f}x")
     within = sum(r["mean_ratio"] <= BOUND and r["max_ratio"] <= BOUND and r["flipped"] <= r["flipped_ref"] for r in rows)
     print(f"* over the issue's {BOUND}x. Within the bound (mean, max and flips): {within} of {len(rows)} "
           "target-pose pairs.")

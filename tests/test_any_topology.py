@@ -92,37 +92,48 @@ def test_ground_truth_within_bounds_of_the_same_topology(variant, ict, ict_remes
     assert np.all(flips <= ref_flips)
 
 
-# Figures on the other bundled identities (bench/any_topology.py: the same ground truth at 2x, open
-# variant, the 12 poses of bench/quality.py), measured: identity001 mean ratio 1.00-1.45 outside the
+# Figures on the other bundled identities (bench/any_topology.py: the same ground truth at 2x, the 12
+# poses of bench/quality.py), measured, open variant: identity001 mean ratio 1.00-1.45 outside the
 # lids, blink 2.61x, worst vertex up to 9.4x (surprise), 1 face flipped more than the reference
 # (pucker, frown, crying); identity002 1.17-1.78 (crying), blink 1.17x, worst vertex 3.6x, 4 more
 # flipped (pucker); identity003 1.10-1.42, blink 3.88x, worst vertex 10.2x (blink, smile_L), 1 more
 # flipped (pucker). Their worst vertices outside the lids sit at the mouth corners, where a target
 # vertex 0.5 mm from its ground-truth point can be on the other lip (the jaw's displacement jumps by
-# 1-2 cm across the commissure). The 1.5x is asserted where it is met (the means outside the
-# lids on identities 001 and 003); the rest are regression bounds with a margin over the figures.
+# 1-2 cm across the commissure); the displacements stay as smooth as the reference's there (roughness,
+# the largest difference between a vertex's displacement and its ring's mean: at most 1.29x the
+# reference's on the open variants). Closed identity003: 1.19-1.45 outside the lids, blink 4.11x, worst
+# vertex up to 25.5x (blink_L); at jaw open 1.16x and roughness 0.78x the reference's with the cut-off
+# repair (correspondence/consistency.py), 16.1x and 4.06x without it (a lower-lip vertex left behind on
+# the upper lip). The 1.5x is asserted where it is met (the means outside the lids on 001, 003
+# and closed 003); the rest are regression bounds with a margin over the figures.
 OTHER_IDENTITY_BOUNDS = {
-    1: dict(mean=1.5, blink_mean=3.0, max_ratio=12.0, extra_flips=2),
-    2: dict(mean=2.0, blink_mean=1.5, max_ratio=5.0, extra_flips=6),
-    3: dict(mean=1.5, blink_mean=4.5, max_ratio=12.0, extra_flips=2),
+    (1, "open"): dict(mean=1.5, blink_mean=3.0, max_ratio=12.0, extra_flips=2, roughness=1.5),
+    (2, "open"): dict(mean=2.0, blink_mean=1.5, max_ratio=5.0, extra_flips=6, roughness=1.5),
+    (3, "open"): dict(mean=1.5, blink_mean=4.5, max_ratio=12.0, extra_flips=2, roughness=1.5),
+    (3, "closed"): dict(mean=1.5, blink_mean=4.5, max_ratio=30.0, extra_flips=0, roughness=2.0),
 }
 
 
-@pytest.mark.parametrize("identity", sorted(OTHER_IDENTITY_BOUNDS))
-def test_other_identities(identity, ict_remesh3):
+@pytest.mark.parametrize("identity,variant", sorted(OTHER_IDENTITY_BOUNDS))
+def test_other_identities(identity, variant, ict_remesh3):
     from bench.any_topology import study
 
-    rows = study(ict_remesh3, identities=(identity,), variants=("open",))
-    bounds = OTHER_IDENTITY_BOUNDS[identity]
+    rows = study(ict_remesh3, identities=(identity,), variants=(variant,))
+    bounds = OTHER_IDENTITY_BOUNDS[identity, variant]
     lids = {"blink", "blink_L"}
     assert {r["pose"] for r in rows} >= lids | {"jaw_open", "smile", "pucker"}
     for r in rows:
-        print(f"identity{identity:03d} {r['pose']}: mean x{r['mean_ratio']:.2f}, max x{r['max_ratio']:.2f}, "
-              f"flipped {r['flipped']} (reference {r['flipped_ref']})")
+        rough = r["roughness"] / r["roughness_ref"]
+        print(f"identity{identity:03d} {variant} {r['pose']}: mean x{r['mean_ratio']:.2f}, max x{r['max_ratio']:.2f}, "
+              f"flipped {r['flipped']} (reference {r['flipped_ref']}), roughness x{rough:.2f}")
         assert np.isfinite(r["mean_ratio"]) and np.isfinite(r["max_ratio"])
         assert r["mean_ratio"] <= (bounds["blink_mean"] if r["pose"] in lids else bounds["mean"]), r
         assert r["max_ratio"] <= bounds["max_ratio"], r
         assert r["flipped"] <= r["flipped_ref"] + bounds["extra_flips"], r
+        assert rough <= bounds["roughness"], r
+    if variant == "closed":                  # the lower lip's vertices all go down with it (the repair)
+        jaw = next(r for r in rows if r["pose"] == "jaw_open")
+        assert jaw["max_ratio"] <= 1.5 and jaw["roughness"] <= 1.2 * jaw["roughness_ref"], jaw
 
 
 @pytest.fixture(scope="module")

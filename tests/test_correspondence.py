@@ -136,6 +136,51 @@ def test_normal_compatible_closest_points():
     assert (q.closest(p, side, 0.5)[0] == -1).all()
 
 
+def _grid(n: int, z: float, offset: int = 0):
+    g = np.linspace(0, 1, n)
+    xx, yy = np.meshgrid(g, g)
+    v = np.column_stack([xx.ravel(), yy.ravel(), np.full(n * n, z)])
+    quads = [(i * n + j, i * n + j + 1, (i + 1) * n + j + 1, (i + 1) * n + j) for i in range(n - 1) for j in range(n - 1)]
+    f = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))]) + offset
+    return v, f
+
+
+def test_cut_off_vertex_moves_to_its_rings_sheet():
+    """Two fine sheets 0.002 apart, not joined (a closed mouth's lips); a target grid between them whose
+    vertices' closest points are on the lower sheet, one inner vertex's on the upper: that one is cut off
+    from its whole ring and moves to the lower sheet; one with a single neighbour on the upper sheet
+    beside it, or a boundary vertex, stays."""
+    from warpwave.correspondence.consistency import repair_cut_off
+    from warpwave.mesh import MeshTopology
+
+    lower, fl = _grid(11, 0.0)
+    upper, fu = _grid(11, 0.002, offset=len(lower))
+    fine_x, fine_f = np.vstack([lower, upper]), np.vstack([fl, fu])
+    fine_edges = np.asarray(MeshTopology.from_faces(fine_f).edges)
+    tv, tf = _grid(6, 0.001)
+    tv[:, :2] += 0.013                                  # not over the fine vertices
+    topo = MeshTopology.from_faces(tf)
+    q_low, q_up = SurfaceQuery(lower, fl), SurfaceQuery(upper, fu - len(lower))
+    face = q_low.closest(tv)[0]
+    cut_off, boundary = 14, 3                           # an inner vertex and one on the rim (6 x 6 grid)
+    face[[cut_off, boundary]] = q_up.closest(tv[[cut_off, boundary]])[0] + len(fl)
+    frozen = np.asarray(topo.vertex_boundary, dtype=bool)
+    assert frozen[boundary] and not frozen[cut_off]
+    ids, new_face, bary, dist = repair_cut_off(tv, np.asarray(topo.edges), face, fine_x, fine_f, fine_edges, frozen)
+    assert ids.tolist() == [cut_off]
+    assert new_face[0] < len(fl)                         # on the lower sheet, right under the vertex
+    p = np.einsum("k,kd->d", bary[0], fine_x[fine_f[new_face[0]]])
+    np.testing.assert_allclose(p, [*tv[cut_off, :2], 0.0], atol=1e-12)
+    assert np.isclose(dist[0], 0.001)
+    # Two regions, each on its own sheet (the rows y >= 0.5 on the upper one): the vertices along their
+    # border have half their ring across it, which is no cut, so nothing moves.
+    face2 = face.copy()
+    top = np.flatnonzero(tv[:, 1] > 0.5)
+    face2[cut_off] = q_low.closest(tv[[cut_off]])[0][0]
+    face2[top] = q_up.closest(tv[top])[0] + len(fl)
+    assert repair_cut_off(tv, np.asarray(topo.edges), face2, fine_x, fine_f, fine_edges, frozen)[0].size == 0
+
+
 def test_real_scan_other_topology(ict_remesh3, ict):
     """Lee Perry-Smith: a closed bust (mouth and eyes closed) of another topology and scale."""
     v, f, lm = lee_perry_smith()

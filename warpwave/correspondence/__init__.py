@@ -16,7 +16,8 @@ source's ``hierarchy``:
    the few faces projection folds are mended (:mod:`.project`); fine vertices that find no valid target
    point (beyond the target's rim, or in an excluded region) keep their fitted position;
 4. each target vertex is located on the fitted fine mesh (``T``) and on the source's own surface
-   (``source_map``); both rows are scaled by the vertex's *reach* weight: 1 within ``blend_start`` of
+   (``source_map``), a vertex whose point is cut off from its whole ring's on the fine mesh moved to
+   the ring's sheet (:mod:`.consistency`); both rows are scaled by the vertex's *reach* weight: 1 within ``blend_start`` of
    the fine mesh (1% of the target diagonal), a cosine fall to 0 over ``blend_width`` (5% of the
    diagonal) beyond it, so target parts the source does not cover keep their neutral, blended smoothly.
 """
@@ -30,6 +31,7 @@ import scipy.sparse as sp
 from ..data import LID_CONTOURS, LIP_CONTOURS
 from ..mesh import validate_vertices
 from .closest import SurfaceQuery, barycentric, vertex_normals
+from .consistency import repair_cut_off
 from .contours import contour_points, rim_points
 from .fit import FitOptions, nicp, similarity
 from .holes import harmonic_fill, inside_source_holes
@@ -166,6 +168,12 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
         take = (nface >= 0) & (nface != tface[near]) & (ndist <= tdist[near] + target.median_edge)
         ids = np.flatnonzero(near)[take]
         tface[ids], tbary[ids], tdist[ids] = nface[take], nbary[take], ndist[take]
+    # A vertex cut off from its whole ring on the fine mesh (the other lip on a closed mouth) is moved to
+    # its ring's sheet (consistency.py).
+    ids, rface, rbary, rdist = repair_cut_off(p_skin, np.asarray(target.topology.edges), tface, vertices_out, ff,
+                                              edges, np.asarray(target.topology.vertex_boundary, dtype=bool))
+    tface[ids], tbary[ids], tdist[ids] = rface, rbary, rdist
+    info["cut_off_repaired"] = int(ids.size)
     d0, width = blend_start * target.diagonal, blend_width * target.diagonal
     reach_skin = reach_weight(tdist, d0, width)
     reach = np.zeros(len(target.vertices))
@@ -353,4 +361,5 @@ def _measure(x, ff, covered, target: TargetMesh, face_under, lm_rows, lm_t, reac
         flipped_faces=flipped, degenerate_faces=degenerate, min_angle_deg=float(ang.min()), landmarks=len(lm_t),
         landmark_mean=float(res.mean()), landmark_max=float(res.max()), reached=float(np.mean(rs >= 0.99)),
         reach_mean=float(rs.mean()), components=target.components, dropped_vertices=target.dropped_vertices,
-        excluded=tuple(exclude), blend_start=d0, blend_width=width, seconds=seconds, steps=info["steps"])
+        excluded=tuple(exclude), blend_start=d0, blend_width=width, seconds=seconds,
+        cut_off_repaired=info.get("cut_off_repaired", 0), steps=info["steps"])

@@ -27,7 +27,9 @@ class CorrespondenceQuality:
     fine-mesh point to its target point (``*_rel``: fraction of the diagonal); reached: fraction of the
     skin component's vertices with reach weight >= 0.99, reach_mean its mean reach; components: target
     pieces, dropped_vertices: target vertices off the skin component (zero rows in T), excluded: source
-    regions without a data term; seconds: wall time of the whole transfer.
+    regions without a data term; seconds: wall time of the whole transfer; cut_off_repaired: target
+    vertices whose closest fine point was cut off from their whole ring's and that were moved to the
+    ring's sheet (:mod:`.consistency`).
     """
 
     fine_vertices: int
@@ -52,6 +54,7 @@ class CorrespondenceQuality:
     blend_start: float
     blend_width: float
     seconds: float
+    cut_off_repaired: int = 0
     steps: list = field(default_factory=list, compare=False)
 
     @property
@@ -116,7 +119,8 @@ class CorrespondenceQuality:
             f"  target reached: {100 * self.reached:.1f}% of the skin vertices (mean reach {self.reach_mean:.3f}; "
             f"blend from {self.blend_start:.4g} over {self.blend_width:.4g}); skin = 1 of {self.components} "
             f"pieces, {self.dropped_vertices} vertices dropped (they keep the neutral)",
-            f"  excluded source regions: {', '.join(self.excluded) or 'none'}; ok={self.ok}"
+            f"  excluded source regions: {', '.join(self.excluded) or 'none'}; {self.cut_off_repaired} target vertices "
+            f"cut off from their ring moved to its sheet; ok={self.ok}"
             + ("" if self.ok else " (" + "; ".join(self.reasons) + ")"),
         ]
         return "\n".join(lines)
