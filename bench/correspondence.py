@@ -32,8 +32,7 @@ def _targets(ict: dict) -> list[tuple[str, np.ndarray, np.ndarray, dict]]:
 
     out = []
     for label, edge in (("identity ~5k", 0.42), ("identity ~50k", 0.132)):
-        cc.EDGE = edge
-        t = cc.retriangulated_identity(ict)
+        t = cc.retriangulated_identity(ict, edge=edge)
         out.append((label, t["vertices"], t["faces"], t["landmarks"]))
     v, f, lm = lee_perry_smith()
     out.append(("Lee Perry-Smith scan", v, f, lm))

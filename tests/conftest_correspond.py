@@ -61,15 +61,16 @@ def _bag_holes(v: np.ndarray, f: np.ndarray, loops: list[np.ndarray], depth: flo
 
 
 def retriangulated_identity(ict: dict, closed: bool | str = False, identity: str = "identity000",
-                            factor: float = 2.0, edge: float = EDGE) -> dict:
+                            factor: float = 2.0, edge: float | None = None) -> dict:
     """``ict``: the bundled shapes by name ("neutral", "faces", ``identity``); the target is
-    ``neutral + factor (identity - neutral)`` re-triangulated to ``edge`` cm edges."""
+    ``neutral + factor (identity - neutral)`` re-triangulated to ``edge`` cm edges (default ``EDGE``)."""
     import gpytoolbox as gp
 
     from warpwave.correspondence.closest import SurfaceQuery, vertex_normals
     from warpwave.data import ict_landmarks
     from warpwave.mesh import MeshTopology
 
+    edge = EDGE if edge is None else edge
     v, f = ict["neutral"], ict["faces"].astype(np.int64)
     x = v + factor * (ict[identity] - v)
     src_v, src_f = x, f
