@@ -74,12 +74,21 @@ def repair_cut_off(points: np.ndarray, target_edges: np.ndarray, face: np.ndarra
     rows = np.repeat(np.flatnonzero(has), 3)
     P = sp.csr_matrix((np.ones(rows.size), (rows, fine_faces[face[has]].ravel())), shape=(n, nv))
     step = _adjacency(fine_edges, nv) + sp.identity(nv, format="csr")
-    R = P.copy()
-    for _ in range(rings):
-        R = ((R @ step) > 0).astype(np.float64)
+    within = step
+    for _ in range(rings - 1):                                  # fine vertices within `rings` edges
+        within = ((within @ step) > 0).astype(np.float64)
+    R = ((P @ within) > 0).tocsr()
+    R.sort_indices()
     e = np.asarray(target_edges, dtype=np.int64)
     e = e[has[e[:, 0]] & has[e[:, 1]]]
-    ok = np.asarray(P[e[:, 0]].multiply(R[e[:, 1]]).sum(axis=1)).ravel() > 0       # symmetric up to the ends
+    # Edge (a, b) is consistent when a vertex of a's fine face is among R[b]'s: a sorted search of the
+    # keys row * nv + column instead of gathering rows.
+    keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(R.indptr)) * nv + R.indices
+    ok = np.zeros(len(e), dtype=bool)
+    for k in range(3):
+        q = e[:, 1] * nv + fine_faces[face[e[:, 0]], k]
+        pos = np.minimum(np.searchsorted(keys, q), len(keys) - 1)
+        ok |= keys[pos] == q
     cut = np.zeros(n)
     deg = np.zeros(n)
     for a, b in ((e[:, 0], e[:, 1]), (e[:, 1], e[:, 0])):
