@@ -222,14 +222,19 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
         res["agreement"].append(dict(workload=plan.name, path="multi", max_err=float(np.abs(got_multi - ref).max()),
                                      bound=bound))
         pipes = [("multi", {}, multi)]
-        if auto.fused is not None:
-            for kw in variants(device):
+        # The fused variants wherever they fit, also where "auto" keeps the multi-launch kernels (CUDA),
+        # so each run times both kernels on one card.
+        for kw in variants(device):
+            try:
                 p = plan.pipeline(device, kernel="fused", **kw)
-                got = p.retarget(few)
-                res["agreement"].append(dict(workload=plan.name, path=repr(p.fused),
-                                             max_err=float(np.abs(got - ref).max()), bound=bound,
-                                             max_vs_multi=float(np.abs(got - got_multi).max())))
-                pipes.append((repr(p.fused), kw, p))
+            except ValueError as exc:                  # does not fit (production scale)
+                res["not_available"].append(dict(section=f"{plan.name} fused {kw}", reason=str(exc)))
+                continue
+            got = p.retarget(few)
+            res["agreement"].append(dict(workload=plan.name, path=repr(p.fused),
+                                         max_err=float(np.abs(got - ref).max()), bound=bound,
+                                         max_vs_multi=float(np.abs(got - got_multi).max())))
+            pipes.append((repr(p.fused), kw, p))
         for a in res["agreement"]:
             if a["workload"] == plan.name:
                 log(f"  agree {a['path']}: {a['max_err']:.2e} (bound {a['bound']:.2e})")
