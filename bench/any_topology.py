@@ -43,7 +43,8 @@ BOUND = 1.5              # the issue's bound on both ratios
 def flipped(x0: np.ndarray, x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(P,) faces of ``x`` (P, V, 3) turned against the same face of ``x0`` (V, 3)."""
     def normals(p):
-        return np.cross(p[..., faces[:, 1], :] - p[..., faces[:, 0], :], p[..., faces[:, 2], :] - p[..., faces[:, 0], :])
+        a, b, c = (p[..., faces[:, k], :] for k in range(3))
+        return np.cross(b - a, c - a)
     return ((normals(x0)[None] * normals(x)).sum(axis=-1) < 0).sum(axis=-1)
 
 
@@ -122,8 +123,10 @@ def print_table(rows: list[dict]) -> None:
         mark = lambda x: "*" if x > BOUND else " "   # noqa: E731
         print(f"{tag:<22} {r['pose']:<16} {r['rel_mean']:>7.4f} {r['same_rel_mean']:>7.4f} {r['mean_ratio']:>5.2f}"
               f"{mark(r['mean_ratio'])} {r['rel_max']:>7.4f} {r['same_rel_max']:>7.4f} {r['max_ratio']:>5.2f}"
-              f"{mark(r['max_ratio'])} {r['flipped']:>5d} {r['flipped_ref']:>4d} {r['flipped_on_fills']:>4d} {r['roughness'] / r['roughness_ref']:>5.2f}x")
-    within = sum(r["mean_ratio"] <= BOUND and r["max_ratio"] <= BOUND and r["flipped"] <= r["flipped_ref"] for r in rows)
+              f"{mark(r['max_ratio'])} {r['flipped']:>5d} {r['flipped_ref']:>4d} {r['flipped_on_fills']:>4d} "
+              f"{r['roughness'] / r['roughness_ref']:>5.2f}x")
+    within = sum(r["mean_ratio"] <= BOUND and r["max_ratio"] <= BOUND and r["flipped"] <= r["flipped_ref"]
+                 for r in rows)
     print(f"* over the issue's {BOUND}x. Within the bound (mean, max and flips): {within} of {len(rows)} "
           "target-pose pairs.")
 
@@ -146,7 +149,9 @@ def main(argv=None) -> int:
     print_table(rows)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"meta": {"date": time.strftime("%Y-%m-%d"), "levels": a.levels}, "rows": rows}, indent=1))
+    meta = {"date": time.strftime("%Y-%m-%d"), "levels": a.levels, "command": "python -m bench.any_topology "
+            + " ".join(sys.argv[1:] if argv is None else argv)}
+    out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"wrote {out}")
     return 0
 

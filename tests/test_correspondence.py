@@ -140,8 +140,9 @@ def _grid(n: int, z: float, offset: int = 0):
     g = np.linspace(0, 1, n)
     xx, yy = np.meshgrid(g, g)
     v = np.column_stack([xx.ravel(), yy.ravel(), np.full(n * n, z)])
-    quads = [(i * n + j, i * n + j + 1, (i + 1) * n + j + 1, (i + 1) * n + j) for i in range(n - 1) for j in range(n - 1)]
-    f = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))]) + offset
+    corner = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None]).ravel()        # lower-left of each quad
+    a, b, c, d = corner, corner + 1, corner + n + 1, corner + n
+    f = np.vstack([np.column_stack([a, b, c]), np.column_stack([a, c, d])]) + offset
     return v, f
 
 

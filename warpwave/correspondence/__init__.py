@@ -17,8 +17,8 @@ source's ``hierarchy``:
    point (beyond the target's rim, or in an excluded region) keep their fitted position;
 4. each target vertex is located on the fitted fine mesh (``T``) and on the source's own surface
    (``source_map``), a vertex whose point is cut off from its whole ring's on the fine mesh moved to
-   the ring's sheet (:mod:`.consistency`); both rows are scaled by the vertex's *reach* weight: 1 within ``blend_start`` of
-   the fine mesh (1% of the target diagonal), a cosine fall to 0 over ``blend_width`` (5% of the
+   the ring's sheet (:mod:`.consistency`); both rows are scaled by the vertex's *reach* weight: 1
+   within ``blend_start`` of the fine mesh (1% of the target diagonal), a cosine fall to 0 over ``blend_width`` (5% of the
    diagonal) beyond it, so target parts the source does not cover keep their neutral, blended smoothly.
 """
 from __future__ import annotations

@@ -9,9 +9,9 @@ lower-lip vertex 3.2 cm off its ring, which moved with the lower lip).
 
 Two target vertices joined by an edge are *consistent* when their fine faces are within ``rings`` edges
 of each other on the fine mesh (the fine mesh's own connectivity: the lips are far apart along it, around
-the mouth corner). A vertex inconsistent with at least ``CUT_OFF_SHARE`` of its neighbours is moved to its closest
-point among the fine faces within ``rings`` of the faces of the neighbours it is cut off from (those not
-cut off from their own rings)::
+the mouth corner). A vertex inconsistent with at least ``CUT_OFF_SHARE`` of its neighbours is moved to
+its closest point among the fine faces within ``rings`` of the faces of the neighbours it is cut off
+from (those not cut off from their own rings)::
 
     target, by a closed mouth's seam       closest fine points
           l1 --- l2                        l1 ... l6: on the lower lip's fine faces
@@ -22,8 +22,8 @@ cut off from their own rings)::
                                            face: it takes its closest point among the faces around
                                            theirs, on the lower lip.
 
-The vertices of the target's own boundary and those over a source hole (handled by
-:mod:`.holes`) are left as they are.
+The vertices of the target's own boundary are left as they are; those over a source hole on a closed
+target get their rows from :mod:`.holes` afterwards, whatever this step did.
 """
 from __future__ import annotations
 
@@ -91,9 +91,9 @@ def repair_cut_off(points: np.ndarray, target_edges: np.ndarray, face: np.ndarra
         ok |= keys[pos] == q
     cut = np.zeros(n)
     deg = np.zeros(n)
-    for a, b in ((e[:, 0], e[:, 1]), (e[:, 1], e[:, 0])):
-        np.add.at(deg, a, 1.0)
-        np.add.at(cut, a, (~ok).astype(np.float64))
+    for end in (e[:, 0], e[:, 1]):
+        np.add.at(deg, end, 1.0)
+        np.add.at(cut, end, (~ok).astype(np.float64))
     bad = np.flatnonzero(has & ~frozen & (deg >= 3) & (cut >= CUT_OFF_SHARE * deg))
     if bad.size == 0:
         return empty
