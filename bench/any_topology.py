@@ -51,11 +51,9 @@ def flipped(x0: np.ndarray, x: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def roughness(x0: np.ndarray, x: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """(P,) largest |d - mean of d over the 1-ring| of the displacements d = x (P, V, 3) - x0 (V, 3), over
     the vertices ``mask`` (V,) bool whose ring lies in ``mask`` too: a spike or a tear shows here."""
-    import scipy.sparse as sp
+    from warpwave.mesh import MeshTopology, edge_adjacency
 
-    e = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1), axis=0)
-    n = len(x0)
-    adj = sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
+    adj = edge_adjacency(MeshTopology.from_faces(faces, len(x0)).edges, len(x0))
     deg = np.maximum(np.asarray(adj.sum(axis=1)).ravel(), 1)
     inside = mask & (adj @ (~mask).astype(np.float64) == 0)
     out = []

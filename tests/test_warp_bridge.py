@@ -156,6 +156,7 @@ def test_registered_host_arrays_round_trip_and_are_released(adapters):
         assert R.registered_count() == before                # the cpu adapter stages nothing
         return
     assert R.registered_count() == before + 2              # x and out, once each (views share them)
+    assert R.unregister(out[1:]) and not R.unregister(out) and R.registered_count() == before + 1
     del x, out
     gc.collect()
     assert R.registered_count() == before
@@ -168,6 +169,8 @@ def test_registration_needs_memory_numpy_owns():
     a = np.zeros((4, 3), np.float32)
     assert _owner(a) is a and _owner(a[1:]) is a and _owner(a.reshape(-1)) is a
     assert _owner(np.frombuffer(bytearray(48), dtype=np.float32)) is None
+    from warpwave.warp_bridge.register import unregister
+    assert not unregister(a)                                  # never registered
 
 
 def test_warp_and_dlpack_adapter_keep_the_style(adapters):

@@ -44,7 +44,7 @@ def main(gib: float = 1.0) -> int:
         res["registered_gbps"] = rate(host_in, host_out)
         t = time.perf_counter()
         for a in (host_in, host_out):
-            R._unregister(R._cuda(), int(a.ctypes.data))
+            R.unregister(a)
         res["unregister_s_per_gib"] = (time.perf_counter() - t) / (2 * gib)
     p_in = wp.array(host_in, dtype=wp.vec3, device="cpu", pinned=True)
     p_out = wp.empty(n, dtype=wp.vec3, device="cpu", pinned=True)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh import MeshTopology
+from .mesh import MeshTopology, edge_adjacency
 
 __all__ = ["hole_sides", "face_holes", "contour_gap", "self_intersecting_faces"]
 
@@ -38,10 +38,7 @@ def hole_sides(vertices: np.ndarray, loop: np.ndarray) -> tuple[np.ndarray, np.n
 def _ring_sides(v, topo, side_a, side_b, ring: int):
     """The vertices ``ring`` edges out from a hole's boundary, split by the nearer side and ordered
     along the corner-to-corner axis."""
-    import scipy.sparse as sp
-
-    a, b = topo.edges[:, 0], topo.edges[:, 1]
-    adj = sp.csr_matrix((np.ones(2 * len(a)), (np.r_[a, b], np.r_[b, a])), shape=(v.shape[0],) * 2)
+    adj = edge_adjacency(topo.edges, v.shape[0])
     seen = set(np.r_[side_a, side_b].tolist())
     front = sorted(seen)
     for _ in range(ring):

@@ -21,7 +21,7 @@ import numpy as np
 
 from .checks import check_finite
 
-__all__ = ["MeshTopology", "validate_faces", "validate_vertices"]
+__all__ = ["MeshTopology", "edge_adjacency", "validate_faces", "validate_vertices"]
 
 
 def validate_faces(faces, num_vertices: int | None = None, name: str = "faces") -> np.ndarray:
@@ -86,6 +86,16 @@ def validate_vertices(vertices, num_vertices: int, name: str = "vertices", batch
     arr = check_vertex_shape(vertices, num_vertices, name, batch).astype(np.float64, copy=False)
     check_finite(arr, name, first_frame)
     return arr
+
+
+def edge_adjacency(edges, num_vertices: int):
+    """(V, V) CSR float64 vertex adjacency of the unique edges (E, 2): 1 at (a, b) and (b, a) for each
+    edge, 0 elsewhere, so its row sums are the valences."""
+    import scipy.sparse as sp
+
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    return sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
+                         shape=(num_vertices, num_vertices))
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

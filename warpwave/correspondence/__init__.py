@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..data import LID_CONTOURS, LIP_CONTOURS
-from ..mesh import validate_vertices
+from ..mesh import edge_adjacency, validate_vertices
 from .closest import SurfaceQuery, barycentric, vertex_normals
 from .consistency import repair_cut_off
 from .contours import contour_points, rim_points
@@ -229,9 +229,7 @@ def _near_inner_holes(topo, rings: int) -> np.ndarray:
         return np.zeros(n, dtype=bool)
     outer = int(np.argmax([len(lp) for lp in loops]))
     inner = np.concatenate([lp for k, lp in enumerate(loops) if k != outer])
-    e = np.asarray(topo.edges)
-    adj = sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
-    hops = dijkstra(adj, indices=inner, min_only=True, unweighted=True, limit=rings + 0.5)
+    hops = dijkstra(edge_adjacency(topo.edges, n), indices=inner, min_only=True, unweighted=True, limit=rings + 0.5)
     return np.isfinite(hops)
 
 

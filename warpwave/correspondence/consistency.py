@@ -30,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from ..mesh import edge_adjacency
 from .closest import barycentric
 
 __all__ = ["repair_cut_off", "CONSISTENT_RINGS", "CUT_OFF_SHARE"]
@@ -46,11 +47,6 @@ CONSISTENT_RINGS = 4
 # to 10 of 19, the repair moved vertices of the open identity000 that were right (jaw open's worst
 # vertex 0.99x -> 4.8x the same-topology result's).
 CUT_OFF_SHARE = 0.8
-
-
-def _adjacency(edges: np.ndarray, n: int) -> sp.csr_matrix:
-    e = np.asarray(edges, dtype=np.int64)
-    return sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
 
 
 def repair_cut_off(points: np.ndarray, target_edges: np.ndarray, face: np.ndarray, fine_x: np.ndarray,
@@ -73,7 +69,7 @@ def repair_cut_off(points: np.ndarray, target_edges: np.ndarray, face: np.ndarra
     # P: target vertex -> its fine face's vertices; R: -> the fine vertices within `rings` of those.
     rows = np.repeat(np.flatnonzero(has), 3)
     P = sp.csr_matrix((np.ones(rows.size), (rows, fine_faces[face[has]].ravel())), shape=(n, nv))
-    step = _adjacency(fine_edges, nv) + sp.identity(nv, format="csr")
+    step = edge_adjacency(fine_edges, nv) + sp.identity(nv, format="csr")
     within = step
     for _ in range(rings - 1):                                  # fine vertices within `rings` edges
         within = ((within @ step) > 0).astype(np.float64)
@@ -97,17 +93,15 @@ def repair_cut_off(points: np.ndarray, target_edges: np.ndarray, face: np.ndarra
     bad = np.flatnonzero(has & ~frozen & (deg >= 3) & (cut >= CUT_OFF_SHARE * deg))
     if bad.size == 0:
         return empty
-    adj_ok = sp.csr_matrix((np.ones(2 * ok.sum()), (np.r_[e[ok, 0], e[ok, 1]], np.r_[e[ok, 1], e[ok, 0]])),
-                           shape=(n, n))
-    # A neighbour that is itself cut off does not vouch for a place.
+    # The neighbours each vertex is cut off from; one that is itself cut off does not vouch for a place.
+    adj_cut = edge_adjacency(e[~ok], n)
     good = np.ones(n, dtype=bool)
     good[bad] = False
-    adj_all = _adjacency(e, n)
     ids, faces_out, bary_out, dist_out = [], [], [], []
     vert_in = np.zeros(nv, dtype=bool)
     for t in bad:
-        nb = adj_all.indices[adj_all.indptr[t]:adj_all.indptr[t + 1]]
-        nb = nb[good[nb] & ~np.isin(nb, adj_ok.indices[adj_ok.indptr[t]:adj_ok.indptr[t + 1]])]
+        nb = adj_cut.indices[adj_cut.indptr[t]:adj_cut.indptr[t + 1]]
+        nb = nb[good[nb]]
         if nb.size < 2:
             continue
         vert_in[:] = False

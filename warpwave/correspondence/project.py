@@ -2,8 +2,8 @@
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
+from ..mesh import edge_adjacency
 from .closest import SurfaceQuery
 from .fit import match
 
@@ -41,8 +41,7 @@ def project_fine(x_fit, ff, edges, tq: SurfaceQuery, limit, min_cos, rim_tol, da
     face, pt, ok = match(x_fit, ff, tq, limit, min_cos, rim_tol)
     covered = ok & data_mask
     x = np.where(covered[:, None], pt, x_fit)
-    adj = sp.coo_matrix((np.ones(2 * len(edges)), (np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]])),
-                        shape=(n, n)).tocsr()
+    adj = edge_adjacency(edges, n)
     deg = np.asarray(adj.sum(axis=1)).ravel()
     rounds = 0
     for rounds in range(1, UNTANGLE_ROUNDS + 1):

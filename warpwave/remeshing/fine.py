@@ -18,6 +18,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..hierarchy import Hierarchy
+from ..mesh import edge_adjacency
 from .arcs import LoopArcs
 from .base import BaseMesh
 from .locate import locate
@@ -67,7 +68,7 @@ def _spread(topo, p: np.ndarray, bnd: np.ndarray, shift: np.ndarray) -> np.ndarr
     """Move boundary vertices by ``shift`` and interior ones by its uniform-weight harmonic extension."""
     n = p.shape[0]
     e = topo.edges
-    adj = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
+    adj = edge_adjacency(e, n)
     lap = (sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj).tocsr()
     inner = np.setdiff1d(np.arange(n), bnd)
     d = np.zeros_like(p)

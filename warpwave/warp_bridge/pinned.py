@@ -20,12 +20,15 @@ from .register import register
 class NumpyCuda(HostArrays):
     """The host-data adapter of a CUDA device (reused staging buffers and streams, made on first use)."""
 
+    # Page-lock the caller's float32 C-contiguous NumPy input and ``out=`` in place (register.py) and copy
+    # them by DMA instead of through the staging buffers: ``NumpyCuda.register_host = True`` for every
+    # pipeline, or on one adapter. Off by default: it keeps the caller's pages locked until the arrays are
+    # freed (measured on an H100: 1.7-1.8x the staged ``out=`` path, bench/RESULTS.md).
+    register_host = False
+
     def __init__(self, device, cpu_threads: int, max_chunk_bytes: int):
         super().__init__(device, cpu_threads, max_chunk_bytes)
         self._staging = {}
-        # Page-lock the caller's float32 C-contiguous NumPy input and ``out=`` in place (register.py)
-        # and copy them by DMA instead of through the staging buffers. Off until measured on a card.
-        self.register_host = False
 
     def _registered_view(self, a: np.ndarray, v: int):
         """(F, v) vec3 warp view of ``a`` after registering it, or None (staged instead)."""

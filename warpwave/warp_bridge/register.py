@@ -17,7 +17,7 @@ import weakref
 import numpy as np
 import warp as wp
 
-__all__ = ["register", "registered_count"]
+__all__ = ["register", "unregister", "registered_count"]
 
 _CU_MEMHOSTREGISTER_PORTABLE = 0x01
 _lock = threading.Lock()
@@ -70,6 +70,18 @@ def register(a: np.ndarray, device) -> bool:
         _registered[ptr] = size
     weakref.finalize(owner, _unregister, lib, ptr)
     return True
+
+
+def unregister(a: np.ndarray) -> bool:
+    """Unlock the memory of ``a``'s owner now instead of when it is freed; True if it was registered."""
+    lib, owner = _cuda(), _owner(a)
+    if lib is None or owner is None:
+        return False
+    ptr = int(owner.ctypes.data)
+    with _lock:
+        was = ptr in _registered
+    _unregister(lib, ptr)
+    return was
 
 
 def registered_count() -> int:
