@@ -157,8 +157,27 @@ def copy_bandwidth(device, nbytes=1 << 30) -> float:
 def variants(device) -> list[dict]:
     if wp_device(device).is_cpu:
         return [dict(frames_per_block=f) for f in (1, 4, 8)]
-    return [dict(frames_per_block=f, block_dim=b) for f, b in
-            ((1, 128), (1, 256), (1, 512), (1, 1024), (2, 256), (3, 256))]
+    # Every form at the shapes it allows: the sliced-ELL tables at every shape, the CSR tables of the
+    # earlier runs at the two shapes fastest with them, the frame-lane form up to 1024 threads; one run
+    # times them all on one card.
+    shapes = ((1, 128), (1, 256), (1, 512), (1, 1024), (2, 256), (2, 512), (3, 256), (3, 512))
+    lanes = ((2, 512), (2, 1024), (3, 512), (3, 768), (3, 1024), (4, 1024))
+    return ([dict(frames_per_block=f, block_dim=b, layout="slice") for f, b in shapes]
+            + [dict(frames_per_block=f, block_dim=b, layout="csr") for f, b in ((1, 512), (3, 256))]
+            + [dict(frames_per_block=f, block_dim=b, layout="lanes") for f, b in lanes])
+
+
+def fused_pipeline(plan, device, layout=None, frames_per_block=None, block_dim=None):
+    """``plan``'s pipeline with the fused kernel of this form and shape (ValueError where it does not
+    fit); the one-frame preview kernel takes the same form."""
+    from warpwave.warp_bridge.fused import FusedChoice, choose_fused
+
+    p = plan.pipeline(device, kernel="fused", frames_per_block=frames_per_block)
+    fz = choose_fused(p.device, plan.vertices, "fused", frames_per_block, block_dim, layout)
+    if fz.capacity != "cpu":
+        p.fused = fz
+        p._preview_fused = FusedChoice(fz.capacity, 1, p._preview_fused.block_dim, fz.layout)
+    return p
 
 
 def wp_device(device):
@@ -226,7 +245,7 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
         # so each run times both kernels on one card.
         for kw in variants(device):
             try:
-                p = plan.pipeline(device, kernel="fused", **kw)
+                p = fused_pipeline(plan, device, **kw)
             except ValueError as exc:                  # does not fit (production scale)
                 res["not_available"].append(dict(section=f"{plan.name} fused {kw}", reason=str(exc)))
                 continue
@@ -264,10 +283,14 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
             # preview, one frame
             one = plan.frames(1, start=7)[0]
             prev = [("multi", multi), (f"auto {auto.fused}", auto)]
-            if auto.fused is not None and dev.is_cuda:
-                for bd in (256, 512, 1024):
-                    prev.append((f"fused bd={bd}", plan.pipeline(device, kernel="fused", frames_per_block=1,
-                                                                 block_dim=bd)))
+            if dev.is_cuda:            # the fused preview (one block, PREVIEW_BLOCK_DIM threads) where it fits
+                for layout in ("slice", "csr"):
+                    try:
+                        p = fused_pipeline(plan, device, layout, frames_per_block=1, block_dim=256)
+                    except ValueError as exc:
+                        res["not_available"].append(dict(section=f"{plan.name} fused preview", reason=str(exc)))
+                        break
+                    prev.append((f"fused {p._preview_fused}", p))
             for name, p in prev:
                 m = measure(lambda: p.preview(one), budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=3)
                 same = bool(np.array_equal(p.preview(one), p.retarget(one)))

@@ -43,7 +43,7 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-__all__ = ["CAPACITIES", "FRAMES_PER_BLOCK", "MAX_BLOCK_DIM", "FusedTables", "block_type", "retarget_kernel",
+__all__ = ["CAPACITIES", "FRAMES_PER_BLOCK", "LAYOUTS", "MAX_BLOCK_DIM", "SLICE", "FusedTables", "block_type", "retarget_kernel",
            "tile_bytes"]
 
 # Vertices a tile holds; the bridge takes the smallest that fits the mesh (a kernel is compiled only
@@ -55,6 +55,10 @@ FRAMES_PER_BLOCK = (1, 2, 3, 4, 8)
 # Most threads per block on CUDA, per frames per block (the registers per thread are capped to fit).
 MAX_BLOCK_DIM = {1: 1024, 2: 512, 3: 512, 4: 512, 8: 256}
 _VERTEX_BYTES = 12
+# Rows per slice of the CUDA kernels' sliced-ELL tables: one warp's rows, so a warp's read of entry e of
+# its 32 rows is one 128-byte line instead of 32 lines of 32 rows' own CSR ranges.
+SLICE = wp.constant(32)
+LAYOUTS = ("slice", "csr")
 
 
 def tile_bytes(capacity: int, frames_per_block: int) -> int:
@@ -73,6 +77,14 @@ class FusedTables:
     u_ptr: wp.array(dtype=wp.int32)
     u_idx: wp.array(dtype=wp.int32)
     u_w: wp.array(dtype=wp.float32)
+    pe_lvl: wp.array(dtype=wp.int32)
+    pe_off: wp.array(dtype=wp.int32)
+    pe_idx: wp.array(dtype=wp.int32)
+    pe_w: wp.array(dtype=wp.float32)
+    ue_lvl: wp.array(dtype=wp.int32)
+    ue_off: wp.array(dtype=wp.int32)
+    ue_idx: wp.array(dtype=wp.int32)
+    ue_w: wp.array(dtype=wp.float32)
     maps: wp.array(dtype=wp.mat33)
     map_details: int
     s0: wp.array(dtype=wp.vec3)
@@ -86,6 +98,14 @@ def _entry(idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), e: int,
     index and an exact 0 weight (adds an exact zero), so four entries can be issued at once."""
     c = wp.min(e, end - 1)
     return idx[c], wp.where(e < end, w[c], 0.0)
+
+
+@wp.func
+def _slice_entry(idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), base: int, e: int, width: int):
+    """(index, weight) of entry ``e`` of a sliced-ELL row starting at ``base`` (entries 32 apart);
+    past the slice's ``width`` the last entry's index and an exact 0 weight."""
+    c = base + SLICE * wp.min(e, width - 1)
+    return idx[c], wp.where(e < width, w[c], 0.0)
 
 
 def _make(fpb: int, capacities):
@@ -128,8 +148,74 @@ def _make(fpb: int, capacities):
 
     gather_mapped = wp.func(gather_mapped, name=f"gather_mapped_f{fpb}")
 
-    def make_body(put, suffix: str):
-        """The stages of one block, written once, with the vertex writer ``put`` of one buffer kind."""
+    def gather_slice(buf: Any, idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), base: int, width: int,
+                     acc: Block):
+        """``acc + sum_e w_e buf[idx_e]`` over the ``width`` entries of a sliced-ELL row, four in flight."""
+        e = int(0)
+        while e < width:
+            ja, wa = _slice_entry(idx, w, base, e, width)
+            jb, wb = _slice_entry(idx, w, base, e + 1, width)
+            jc, wc = _slice_entry(idx, w, base, e + 2, width)
+            jd, wd = _slice_entry(idx, w, base, e + 3, width)
+            acc = acc + wa * buf[ja] + wb * buf[jb] + wc * buf[jc] + wd * buf[jd]
+            e = e + 4
+        return acc
+
+    gather_slice = wp.func(gather_slice, name=f"gather_slice_f{fpb}")
+
+    def gather_slice_mapped(buf: Any, idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+                            maps: wp.array(dtype=wp.mat33), base: int, width: int, acc: Block):
+        """``acc + sum_e w_e buf[idx_e] M_(idx_e)^T`` over a sliced-ELL row."""
+        e = int(0)
+        while e < width:
+            ja, wa = _slice_entry(idx, w, base, e, width)
+            jb, wb = _slice_entry(idx, w, base, e + 1, width)
+            acc = acc + wa * (buf[ja] * wp.transpose(maps[ja])) + wb * (buf[jb] * wp.transpose(maps[jb]))
+            e = e + 2
+        return acc
+
+    gather_slice_mapped = wp.func(gather_slice_mapped, name=f"gather_slice_mapped_f{fpb}")
+
+    # Row readers, one set per table layout: the prediction row of new vertex V_j + k, the update row of
+    # old vertex i of level j (plain and mapped). CSR (the cpu form: one lane walks each row) and
+    # sliced ELL (the CUDA form: a warp's 32 rows interleaved).
+    def p_row_csr(buf: Any, tb: FusedTables, j: int, k: int, acc: Block):
+        row = tb.sizes[j] + k - tb.sizes[0]
+        return gather(buf, tb.p_idx, tb.p_w, tb.p_ptr[row], tb.p_ptr[row + 1], acc)
+
+    def u_row_csr(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
+        row = tb.u_off[j] + i
+        return gather(buf, tb.u_idx, tb.u_w, tb.u_ptr[row], tb.u_ptr[row + 1], acc)
+
+    def u_row_mapped_csr(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
+        row = tb.u_off[j] + i
+        return gather_mapped(buf, tb.u_idx, tb.u_w, tb.maps, tb.u_ptr[row], tb.u_ptr[row + 1], acc)
+
+    def p_row_slice(buf: Any, tb: FusedTables, j: int, k: int, acc: Block):
+        s = tb.pe_lvl[j] + k // SLICE
+        start = tb.pe_off[s]
+        return gather_slice(buf, tb.pe_idx, tb.pe_w, start + k % SLICE, (tb.pe_off[s + 1] - start) // SLICE, acc)
+
+    def u_row_slice(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
+        s = tb.ue_lvl[j] + i // SLICE
+        start = tb.ue_off[s]
+        return gather_slice(buf, tb.ue_idx, tb.ue_w, start + i % SLICE, (tb.ue_off[s + 1] - start) // SLICE, acc)
+
+    def u_row_mapped_slice(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
+        s = tb.ue_lvl[j] + i // SLICE
+        start = tb.ue_off[s]
+        return gather_slice_mapped(buf, tb.ue_idx, tb.ue_w, tb.maps, start + i % SLICE,
+                                   (tb.ue_off[s + 1] - start) // SLICE, acc)
+
+    readers = {}
+    for layout, fns in (("csr", (p_row_csr, u_row_csr, u_row_mapped_csr)),
+                        ("slice", (p_row_slice, u_row_slice, u_row_mapped_slice))):
+        readers[layout] = tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}") for fn in fns)
+
+    def make_body(put, suffix: str, layout: str):
+        """The stages of one block, written once, with the vertex writer ``put`` of one buffer kind and
+        the row readers of one table ``layout``."""
+        p_row, u_row, u_row_mapped = readers[layout]
 
         def run_block(buf: Any, src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), tb: FusedTables,
                       block: int, lane: int, bd: int):
@@ -163,8 +249,7 @@ def _make(fpb: int, capacities):
                     ok = k < nj
                     d = Block()
                     if ok:
-                        row = vj + k - v0
-                        d = buf[vj + k] - gather(buf, tb.p_idx, tb.p_w, tb.p_ptr[row], tb.p_ptr[row + 1], Block())
+                        d = buf[vj + k] - p_row(buf, tb, j, k, Block())
                     put(buf, vj + k, d, ok)
                 if j > 0 and tb.u_nnz[j] > 0:
                     rounds = (vj + bd - 1) // bd
@@ -173,8 +258,7 @@ def _make(fpb: int, capacities):
                         ok = i < vj
                         c = Block()
                         if ok:
-                            row = tb.u_off[j] + i
-                            c = gather(buf, tb.u_idx, tb.u_w, tb.u_ptr[row], tb.u_ptr[row + 1], buf[i])
+                            c = u_row(buf, tb, j, i, buf[i])
                         put(buf, i, c, ok)
 
             # level 0: analysis update, coarse map, synthesis update in one thread per base vertex
@@ -187,13 +271,11 @@ def _make(fpb: int, capacities):
                     c = buf[i]
                     back = Block()
                     if tb.u_nnz[0] > 0:
-                        start = tb.u_ptr[tb.u_off[0] + i]
-                        end = tb.u_ptr[tb.u_off[0] + i + 1]
-                        c = gather(buf, tb.u_idx, tb.u_w, start, end, c)
+                        c = u_row(buf, tb, 0, i, c)
                         if tb.map_details != 0:
-                            back = gather_mapped(buf, tb.u_idx, tb.u_w, tb.maps, start, end, back)
+                            back = u_row_mapped(buf, tb, 0, i, back)
                         else:
-                            back = gather(buf, tb.u_idx, tb.u_w, start, end, back)
+                            back = u_row(buf, tb, 0, i, back)
                     c = c * wp.transpose(tb.maps[i]) - back
                 put(buf, i, c, ok)
 
@@ -208,12 +290,10 @@ def _make(fpb: int, capacities):
                         ok = i < vj
                         c = Block()
                         if ok:
-                            row = tb.u_off[j] + i
                             if tb.map_details != 0:
-                                c = buf[i] - gather_mapped(buf, tb.u_idx, tb.u_w, tb.maps, tb.u_ptr[row],
-                                                           tb.u_ptr[row + 1], Block())
+                                c = buf[i] - u_row_mapped(buf, tb, j, i, Block())
                             else:
-                                c = buf[i] - gather(buf, tb.u_idx, tb.u_w, tb.u_ptr[row], tb.u_ptr[row + 1], Block())
+                                c = buf[i] - u_row(buf, tb, j, i, Block())
                         put(buf, i, c, ok)
                 rounds = (nj + bd - 1) // bd
                 for r in range(rounds):
@@ -225,8 +305,7 @@ def _make(fpb: int, capacities):
                         x = buf[i]
                         if tb.map_details != 0:
                             x = x * wp.transpose(tb.maps[i])
-                        row = i - v0
-                        x = gather(buf, tb.p_idx, tb.p_w, tb.p_ptr[row], tb.p_ptr[row + 1], x)
+                        x = p_row(buf, tb, j, k, x)
                     put(buf, vj + k, x, ok)
 
             # store T0 + E for the block's real frames
@@ -242,7 +321,7 @@ def _make(fpb: int, capacities):
 
         return wp.func(run_block, name=f"run_block_f{fpb}_{suffix}")
 
-    run_block = make_body(put, "cpu")
+    run_block = make_body(put, "cpu", "csr")
 
     def retarget_cpu(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), tb: FusedTables,
                      scratch: wp.array2d(dtype=Block), slot: int):
@@ -253,7 +332,9 @@ def _make(fpb: int, capacities):
                                  enable_backward=False)}
     for capacity in capacities:
         tile_put = _tile_put(capacity, fpb, Block)
-        kernels[capacity] = _make_tiled(capacity, fpb, Block, make_body(tile_put, f"c{capacity}"))
+        for layout in LAYOUTS:
+            kernels[capacity, layout] = _make_tiled(capacity, fpb, Block, layout,
+                                                    make_body(tile_put, f"c{capacity}_{layout}", layout))
     return kernels
 
 
@@ -265,7 +346,7 @@ def _tile_put(capacity: int, fpb: int, Block):
     return wp.func(put, name=f"put_f{fpb}_c{capacity}")
 
 
-def _make_tiled(capacity: int, fpb: int, Block, run_block):
+def _make_tiled(capacity: int, fpb: int, Block, layout: str, run_block):
     cap = wp.constant(capacity)
 
     def retarget(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), tb: FusedTables):
@@ -274,14 +355,14 @@ def _make_tiled(capacity: int, fpb: int, Block, run_block):
         run_block(buf, src, dst, tb, block, lane, wp.block_dim())
 
     # Registers capped so that a block of MAX_BLOCK_DIM[fpb] threads always launches (64K per SM).
-    return wp.kernel(retarget, name=f"retarget_fused_c{capacity}_f{fpb}", module="unique",
+    return wp.kernel(retarget, name=f"retarget_fused_c{capacity}_f{fpb}_{layout}", module="unique",
                      enable_backward=False, cuda_max_registers=min(255, 65536 // MAX_BLOCK_DIM[fpb]))
 
 
 _KERNELS = {f: _make(f, CAPACITIES) for f in FRAMES_PER_BLOCK}
 
 
-def retarget_kernel(capacity: int | str, frames_per_block: int) -> wp.Kernel:
+def retarget_kernel(capacity: int | str, frames_per_block: int, layout: str = "slice") -> wp.Kernel:
     """The fused retarget kernel for ``frames_per_block`` frames per block.
 
     capacity : a tile capacity of :data:`CAPACITIES` (CUDA; launch with ``wp.launch_tiled(kernel,
@@ -289,10 +370,17 @@ def retarget_kernel(capacity: int | str, frames_per_block: int) -> wp.Kernel:
         cpu form, ``wp.launch(kernel, dim=ceil(F / frames_per_block), inputs=[src, dst, tables,
         scratch, slot])`` with ``scratch`` a (slots, V_n) array of :func:`block_type` and ``slot`` the
         row this launch may use (concurrent launches need distinct rows).
+    layout : the tables the CUDA form reads, ``"slice"`` (sliced ELL, the default: a warp's 32 rows
+        interleaved) or ``"csr"`` (each lane walks its own row; kept to time the two on one card). The
+        cpu form reads CSR.
 
     ``src``, ``dst``: (F, V_n) vec3 float32; they may be the same array (a block reads its frames
     before it writes them). ``tables``: a :class:`FusedTables`."""
-    return _KERNELS[frames_per_block][capacity]
+    if capacity == "cpu":
+        return _KERNELS[frames_per_block]["cpu"]
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
+    return _KERNELS[frames_per_block][capacity, layout]
 
 
 def block_type(frames_per_block: int):

@@ -11,6 +11,7 @@ import pytest
 import warp as wp
 
 from warpwave.kernels import fused as FK
+from warpwave.warp_bridge.fused import cuda_auto
 from warpwave.warp_backend import WarpRetargetPipeline, _choose_fused, resolve_device
 
 from test_warp_backend import _pipeline_case, assert_close, oracle_retarget, tables, tol  # noqa: F401
@@ -19,10 +20,13 @@ _CUDA = wp.get_cuda_device_count() > 0
 
 
 def _variants(dev: str):
-    """(frames_per_block, block_dim) pairs: on cuda, block sizes smaller and larger than the level sizes."""
+    """(frames_per_block, block_dim, CUDA form): on cuda, block sizes smaller and larger than the level
+    sizes, each form (kernels/fused.py's two table layouts, kernels/fused_lanes.py), partial warps."""
     if dev == "cpu":
-        return [(1, None), (8, None)]          # 9 frames: 8 + a partial block of 1
-    return [(1, 32), (1, 256), (2, 64), (3, 128), (4, 512)]
+        return [(1, None, None), (8, None, None)]          # 9 frames: 8 + a partial block of 1
+    return [(1, 32, "slice"), (1, 256, "slice"), (2, 64, "slice"), (3, 128, "slice"), (4, 512, "slice"),
+            (3, 128, "csr"), (1, 32, "lanes"), (2, 1024, "lanes"), (3, 96, "lanes"), (3, 45, "lanes"),
+            (4, 256, "lanes")]
 
 
 @pytest.mark.parametrize("local", [False, True], ids=["global", "local"])
@@ -35,9 +39,12 @@ def test_fused_kernel_equals_oracle(tables, device, local):  # noqa: F811 (table
     assert multi.fused is None
     ref_multi = multi.retarget(S)
     assert_close(ref_multi, ref, bound, "retarget multi-launch")
-    for fpb, bd in _variants(str(resolve_device(device))):
+    for fpb, bd, layout in _variants(str(resolve_device(device))):
         p = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k, kernel="fused",
-                                 frames_per_block=fpb, block_dim=bd)
+                                 frames_per_block=fpb, block_dim=None if layout else bd)
+        if layout:                               # the form asked for (the pipeline takes the default one)
+            p.fused = _choose_fused(p.device, s[-1], "fused", fpb, bd, layout)
+            assert p.fused.layout == layout and p.fused.block_dim == bd
         assert p.fused is not None and p.fused.frames_per_block == fpb
         out = p.retarget(S)                      # 9 frames: a partial last block for fpb = 2, 4
         assert out.shape == S.shape and out.dtype == np.float32
@@ -59,6 +66,8 @@ def test_auto_choice_follows_shared_memory():
     assert _choose_fused(cpu, 100, "multi", None, None) is None
     with pytest.raises(ValueError, match="frames_per_block must be one of"):
         _choose_fused(cpu, 100, "auto", 5, None)
+    with pytest.raises(ValueError, match="layout must be one of"):
+        _choose_fused(cpu, 100, "auto", None, None, "ell")
     with pytest.raises(ValueError, match="block_dim must be (an integer )?in 1..1024"):
         _choose_fused(cpu, 100, "auto", None, 0)
     with pytest.raises(ValueError, match="kernel must be one of"):
@@ -70,7 +79,8 @@ def test_auto_choice_follows_shared_memory():
 def test_auto_choice_on_cuda():
     dev = resolve_device("cuda:0")
     limit = dev.max_shared_memory_per_block
-    assert _choose_fused(dev, 5214, "auto", None, None) is None       # auto: multi-launch on CUDA (measured)
+    auto = _choose_fused(dev, 5214, "auto", None, None)              # auto on CUDA: as measured (cuda_auto)
+    assert (auto is None) == (cuda_auto() == "multi")
     c = _choose_fused(dev, 5214, "fused", None, None)                 # paper scale fits when asked
     assert c is not None and c.capacity >= 5214 and FK.tile_bytes(c.capacity, c.frames_per_block) <= limit
     big = FK.CAPACITIES[-1] + 1
@@ -78,7 +88,10 @@ def test_auto_choice_on_cuda():
     with pytest.raises(ValueError, match="does not fit"):
         _choose_fused(dev, big, "fused", None, None)
     with pytest.raises(ValueError, match="block_dim must be at most 512"):   # registers capped for 512
-        _choose_fused(dev, 100, "fused", 2, 1024)
+        _choose_fused(dev, 100, "fused", 2, 1024, "slice")
+    assert _choose_fused(dev, 100, "fused", 2, 1024, "lanes").block_dim == 1024      # the frame-lane form
+    with pytest.raises(ValueError, match="frames_per_block must be one of"):
+        _choose_fused(dev, 100, "fused", 8, 256, "lanes")
 
 
 def test_out_and_host_warp_arrays(tables, device):  # noqa: F811
@@ -120,7 +133,7 @@ import warp as wp
 wp.config.enable_cpu_blocks = True          # Warp's cpu device then runs block_dim lanes with barriers
 wp.config.quiet = True
 wp.init()
-from warpwave.kernels import fused as FK
+from warpwave.kernels import fused as FK, fused_lanes as FL
 from warpwave.warp_backend import _fused_tables
 d = np.load(sys.argv[1], allow_pickle=True)
 N, A, sizes = list(d["N"]), list(d["A"]), [int(s) for s in d["sizes"]]
@@ -128,17 +141,23 @@ vec = lambda x: wp.array(np.asarray(x, np.float32), dtype=wp.vec3, device="cpu")
 maps = wp.array(d["maps"].astype(np.float32), dtype=wp.mat33, device="cpu")
 tb = _fused_tables(N, A, sizes, maps, 1, vec(d["S0"]), vec(d["T0"]), "cpu")
 src = wp.array(d["S"].astype(np.float32), dtype=wp.vec3, device="cpu")
-dst = wp.zeros_like(src)
-fpb = 2
-wp.launch_tiled(FK.retarget_kernel(1024, fpb), dim=[-(-src.shape[0] // fpb)], inputs=[src, dst, tb], block_dim=32,
-                device="cpu")
-np.save(sys.argv[2], dst.numpy())
+out = {}
+# (form, frames per block, threads): the vertex-per-thread form with both table layouts, and the
+# frame-lane form with whole warps, idle lanes (3 frames: 30 of 32 busy) and a partial warp (45 threads)
+for form, fpb, bd in (("slice", 2, 32), ("csr", 2, 32), ("lanes", 1, 32), ("lanes", 2, 64), ("lanes", 3, 32),
+                      ("lanes", 3, 45), ("lanes", 4, 32)):
+    dst = wp.zeros_like(src)
+    kernel = FL.retarget_kernel(1024, fpb) if form == "lanes" else FK.retarget_kernel(1024, fpb, form)
+    wp.launch_tiled(kernel, dim=[-(-src.shape[0] // fpb)], inputs=[src, dst, tb], block_dim=bd, device="cpu")
+    out[f"{form} {fpb}x{bd}"] = dst.numpy()
+np.savez(sys.argv[2], **out)
 """
 
 
 def test_tiled_kernel_with_real_lanes_on_cpu(tables, tmp_path):  # noqa: F811
-    """The CUDA form (shared tile, tile_scatter_masked barriers, 32 threads per block, rounds of writes
-    and a partial last frame block) on Warp's cpu device with ``enable_cpu_blocks`` (real lanes and
+    """The CUDA forms (shared tile, tile_scatter_masked barriers, rounds of writes and a partial last
+    frame block; both table layouts and the frame-lane form, kernels/fused_lanes.py) on Warp's cpu
+    device with ``enable_cpu_blocks`` (real lanes and
     barriers), in a subprocess so that the setting does not change this process's kernels."""
     import subprocess
     import sys
@@ -154,10 +173,15 @@ def test_tiled_kernel_with_real_lanes_on_cpu(tables, tmp_path):  # noqa: F811
         m.sum_duplicates(), m.sort_indices()
     np.savez(tmp_path / "case.npz", N=np.array(canon[0], dtype=object), A=np.array(canon[1], dtype=object),
              sizes=np.array(s), maps=maps, S0=S0, T0=T0, S=S)
-    subprocess.run([sys.executable, "-c", _LANES_SCRIPT, str(tmp_path / "case.npz"), str(tmp_path / "out.npy")],
+    subprocess.run([sys.executable, "-c", _LANES_SCRIPT, str(tmp_path / "case.npz"), str(tmp_path / "out.npz")],
                    check=True, timeout=600)
     ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
-    assert_close(np.load(tmp_path / "out.npy"), ref, tol(S - S0, S0, T0), "retarget fused, 32 cpu lanes")
+    got = np.load(tmp_path / "out.npz")
+    assert len(got.files) == 7
+    for name in got.files:
+        assert_close(got[name], ref, tol(S - S0, S0, T0), f"retarget fused {name}, cpu lanes")
+    # the same operation order in every form: the two table layouts agree bit for bit
+    assert np.array_equal(got["slice 2x32"], got["csr 2x32"])
 
 
 def test_concurrent_calls_from_threads_on_cpu(tables):  # noqa: F811

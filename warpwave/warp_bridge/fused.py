@@ -3,6 +3,7 @@ levels in one :class:`~warpwave.kernels.fused.FusedTables` struct), the choice b
 multi-launch kernels, and its launch."""
 from __future__ import annotations
 
+import os
 import threading
 
 import numpy as np
@@ -15,12 +16,58 @@ from .tables import upload_csr
 
 try:        # the fused kernels need Warp's tile API (tile_scatter_masked, block_dim); older Warp: multi
     from ..kernels import fused as FK
+    from ..kernels import fused_lanes as FL
 except (AttributeError, TypeError, ImportError):      # pragma: no cover - depends on the Warp version
-    FK = None
+    FK = FL = None
+
+# The CUDA forms of the fused kernel: a thread per vertex reading sliced-ELL ("slice") or CSR ("csr")
+# tables (kernels/fused.py), or a lane per frame (kernels/fused_lanes.py, sliced ELL).
+LAYOUTS = ("slice", "csr", "lanes")
+
+
+def max_block_dim(frames_per_block: int, layout: str) -> int:
+    """Most threads per block of the CUDA form ``layout`` (its registers are capped to fit)."""
+    return FL.MAX_BLOCK_DIM if layout == "lanes" else FK.MAX_BLOCK_DIM[frames_per_block]
+
+
+def sliced_ell(mats: list[sp.csr_matrix], col_offsets, slice_rows: int = 32) -> tuple[np.ndarray, ...]:
+    """The CSR matrices ``mats`` (one per level) in sliced ELL: each level's rows in slices of
+    ``slice_rows``; slice ``s`` holds ``width_s`` (its longest row) entries per row, entry ``e`` of its
+    row ``r`` at ``off[s] + e * slice_rows + r``, so the rows of one warp read entry ``e`` from one line.
+    A row shorter than its slice is padded with its last index and weight 0 (an exact zero added to a
+    value the row reads anyway; an empty row pads with index 0)::
+
+        slice s, rows r0..r0+31 ->  off[s]: [row r0 e0, row r0+1 e0, ..., row r0+31 e0,
+                                             row r0 e1, ...                          ] (width_s x 32)
+
+    Returns ``lvl`` (levels,) int32 (level j's first slice), ``off`` (slices + 1,) int32, ``idx`` int32
+    column indices plus ``col_offsets[j]`` (global vertices), ``w`` float32."""
+    lvl, offs, idx, w = [], [0], [], []
+    for m, c0 in zip(mats, col_offsets):
+        lvl.append(len(offs) - 1)
+        n = m.shape[0]
+        lens = np.diff(m.indptr)
+        for r0 in range(0, n, slice_rows):
+            rows = np.arange(r0, min(r0 + slice_rows, n))
+            width = int(lens[rows].max())
+            e = np.arange(width)[:, None]                               # (width, 1)
+            real = e < lens[rows][None, :]                             # (width, rows)
+            src = m.indptr[rows][None, :] + np.minimum(e, np.maximum(lens[rows] - 1, 0)[None, :])
+            block_i = np.zeros((width, slice_rows), np.int64)
+            block_w = np.zeros((width, slice_rows), np.float64)
+            if m.nnz:
+                block_i[:, :len(rows)] = np.where(lens[rows][None, :] > 0, m.indices[np.minimum(src, m.nnz - 1)] + c0, 0)
+                block_w[:, :len(rows)] = np.where(real, m.data[np.minimum(src, m.nnz - 1)], 0.0)
+            idx.append(block_i.ravel())
+            w.append(block_w.ravel())
+            offs.append(offs[-1] + width * slice_rows)
+    cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts and sum(map(len, parts)) else np.zeros(1, dt)  # noqa: E731
+    return (np.asarray(lvl, np.int32), np.asarray(offs, np.int32), cat(idx, np.int32), cat(w, np.float32))
 
 
 def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, device) -> "FK.FusedTables":
-    """All levels' tables in one :class:`~warpwave.kernels.fused.FusedTables` (global vertex indices)."""
+    """All levels' tables in one :class:`~warpwave.kernels.fused.FusedTables` (global vertex indices):
+    CSR for the cpu form, sliced ELL (:func:`sliced_ell`) for the CUDA form."""
     n = len(prediction)
     wide = [sp.csr_matrix((N.data, N.indices, N.indptr), shape=(N.shape[0], sizes[-1])) for N in prediction]
     p_ptr, p_idx, p_w = upload_csr(sp.vstack(wide, format="csr"), device)   # old-vertex columns are global
@@ -43,27 +90,56 @@ def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, devi
     t.u_ptr = wp.array(np.concatenate(ptrs).astype(np.int32), dtype=wp.int32, device=device)
     t.u_idx = wp.array(u_idx.astype(np.int32), dtype=wp.int32, device=device)
     t.u_w = wp.array(u_w.astype(np.float32), dtype=wp.float32, device=device)
+    for name, mats, cols in (("pe", prediction, [0] * n), ("ue", update, sizes[:-1])):
+        arrays = sliced_ell([sp.csr_matrix(m) for m in mats], cols, int(FK.SLICE))
+        for suffix, a in zip(("lvl", "off", "idx", "w"), arrays):
+            setattr(t, f"{name}_{suffix}", wp.array(a, dtype=wp.float32 if suffix == "w" else wp.int32, device=device))
     t.maps, t.map_details, t.s0, t.t0, t.num_levels = maps, int(map_details), s0, t0, n
     return t
 
 
 KERNEL_CHOICES = ("auto", "fused", "multi")
-# Block shapes of the fused kernel (frames per block, threads per block) per device kind. cpu: one lane
-# per block (Warp's CPU tile semantics), four frames for independent accumulators.
-# cuda: 3 frames, 256 threads, the fastest fused variant measured on an H100 (paper scale, F = 100k:
-# 59.5 ms against 78.5 ms for 1 frame x 256 threads; bench/results/cuda-h100-2026-12-15-fused.json).
-FUSED_DEFAULTS = {"cpu": (8, 1), "cuda": (3, 256)}
+# Block shapes of the fused kernel (frames per block, threads per block, form) per device kind. cpu: one lane
+# per block (Warp's CPU tile semantics), eight frames for independent accumulators.
+# cuda: 3 frames, 512 threads, the fastest fused variant measured on an H100 with the sliced-ELL tables
+# (paper scale, F = 100k: 40.7 ms, 10.5% of the copy floor, against 63.2 ms for the multi-launch kernels
+# and 59.2 ms for the CSR tables at 3 x 256; bench/results/cuda-h100-2026-12-21-sliced.json).
+FUSED_DEFAULTS = {"cpu": (8, 1, "csr"), "cuda": (3, 512, "slice")}
 # Threads of the one block that runs a preview frame on CUDA.
 PREVIEW_BLOCK_DIM = 1024
+
+
+def cuda_auto() -> str:
+    """What ``kernel="auto"`` runs on CUDA where a frame block fits: ``"fused"`` or ``"multi"``.
+
+    ``"fused"`` by measurement: on an H100 the fused kernel with sliced-ELL tables ran 100k paper-scale
+    frames in 40.7 ms against 63.2 ms for the multi-launch kernels (10.5% against 6.7% of the copy
+    floor), and a preview frame in 115.2 us against 115.3 us host in / host out
+    (bench/results/cuda-h100-2026-12-21-sliced.json; with CSR tables it was no faster, 2026-12-15).
+    The environment variable ``WARPWAVE_CUDA_AUTO`` (``fused`` | ``multi``) overrides it, so that one
+    card can run the suite with either."""
+    value = os.environ.get("WARPWAVE_CUDA_AUTO", CUDA_AUTO)
+    if value not in ("multi", "fused"):
+        raise ValueError(f"WARPWAVE_CUDA_AUTO must be 'multi' or 'fused', got {value!r}")
+    return value
+
+
+CUDA_AUTO = "fused"
 
 
 class FusedChoice:
     """The fused kernel a pipeline runs: tile capacity ("cpu": a scratch row per thread), frames per block, threads
     per block."""
 
-    def __init__(self, capacity, frames_per_block: int, block_dim: int):
+    def __init__(self, capacity, frames_per_block: int, block_dim: int, layout: str = "slice"):
         self.capacity, self.frames_per_block, self.block_dim = capacity, frames_per_block, block_dim
-        self.kernel = FK.retarget_kernel(capacity, frames_per_block)
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
+        self.layout = "csr" if capacity == "cpu" else layout
+        if self.layout == "lanes":
+            self.kernel = FL.retarget_kernel(capacity, frames_per_block)
+        else:
+            self.kernel = FK.retarget_kernel(capacity, frames_per_block, self.layout)
         self._scratch = {}           # cpu: thread id -> its (1, V_n) row of the frame-block type
         self._lock = threading.Lock()
 
@@ -80,13 +156,16 @@ class FusedChoice:
 
     def __repr__(self) -> str:
         return (f"fused(capacity={self.capacity}, frames_per_block={self.frames_per_block}, "
-                f"block_dim={self.block_dim})")
+                f"block_dim={self.block_dim}" + (f", layout={self.layout})" if self.capacity != "cpu" and self.layout != "slice" else ")"))
 
 
-def choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim) -> FusedChoice | None:
+def choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim, layout: str | None = None
+                 ) -> FusedChoice | None:
     """The fused kernel where a frame block fits the device's shared memory per block, else None (the
     multi-launch kernels). ``auto``: on cpu always (a scratch row, no size limit); on CUDA the smallest
-    tile capacity >= ``vn`` with the most frames per block, up to the default, that fit.
+    tile capacity >= ``vn`` with the most frames per block, up to the default, that fit, where
+    :func:`cuda_auto` says ``"fused"``. ``layout``: the CUDA form (:data:`LAYOUTS`; default the
+    measured one of :data:`FUSED_DEFAULTS`).
     ``kernel="fused"`` raises ValueError where it does not fit; ``"multi"`` returns None."""
     if kernel == "multi":
         return None
@@ -94,28 +173,30 @@ def choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim) -> F
         if kernel == "fused":
             raise ValueError(f"the fused kernel needs a newer warp-lang (tile API), got {wp.__version__}")
         return None
-    fpb_default, bd_default = FUSED_DEFAULTS["cpu" if device.is_cpu else "cuda"]
+    fpb_default, bd_default, layout_default = FUSED_DEFAULTS["cpu" if device.is_cpu else "cuda"]
+    layout = layout_default if layout is None else layout
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
     if frames_per_block is not None and frames_per_block not in FK.FRAMES_PER_BLOCK:
         raise ValueError(f"frames_per_block must be one of {FK.FRAMES_PER_BLOCK}, got {frames_per_block!r}")
     bd = bd_default if block_dim is None else block_dim
     bd = check_int("block_dim", bd, 1, 1024)
     if device.is_cpu:
         return FusedChoice("cpu", frames_per_block or fpb_default, 1)
-    if kernel == "auto":
-        # Measured on an H100 (bench/results/cuda-h100-2026-12-15-fused.json, paper scale): the fused
-        # kernel is no faster than the multi-launch ones in batch (59.5 ms at best against 61.0 ms for
-        # 100k frames, 7.1% against 6.9% of the copy floor) and slower in preview (136 us against 104 us
-        # host in / host out), so "auto" keeps the multi-launch kernels on CUDA; kernel="fused" asks.
+    if kernel == "auto" and cuda_auto() == "multi":
         return None
     limit = int(device.max_shared_memory_per_block)
-    if frames_per_block is not None and bd > FK.MAX_BLOCK_DIM[frames_per_block]:
-        raise ValueError(f"block_dim must be at most {FK.MAX_BLOCK_DIM[frames_per_block]} with "
+    if layout == "lanes" and frames_per_block is not None and frames_per_block not in FL.FRAMES_PER_BLOCK:
+        raise ValueError(f"frames_per_block must be one of {FL.FRAMES_PER_BLOCK} with layout='lanes', "
+                         f"got {frames_per_block!r}")
+    if frames_per_block is not None and bd > max_block_dim(frames_per_block, layout):
+        raise ValueError(f"block_dim must be at most {max_block_dim(frames_per_block, layout)} with "
                          f"frames_per_block={frames_per_block} on CUDA, got {bd}")
     caps = [c for c in FK.CAPACITIES if c >= vn]
     tries = [frames_per_block] if frames_per_block is not None else list(range(fpb_default, 0, -1))
     for fpb in tries:
         if caps and FK.tile_bytes(caps[0], fpb) <= limit:
-            return FusedChoice(caps[0], fpb, int(min(bd, FK.MAX_BLOCK_DIM[fpb])))
+            return FusedChoice(caps[0], fpb, int(min(bd, max_block_dim(fpb, layout))), layout)
     if kernel == "fused":
         fpb = tries[-1]
         raise ValueError(f"the fused kernel does not fit: {vn} vertices x {fpb} frames x 12 B of shared memory "

@@ -30,12 +30,13 @@ class WarpRetargetPipeline(_Runner):
         (:mod:`warpwave.kernels.fused`, a block of frames per thread block, held in shared memory on
         CUDA); "multi": the multi-launch kernels (:mod:`warpwave.kernels.lifting`): 2n analysis + 2n
         synthesis - 1 launches for n levels, fewer with lazy lifting. "auto" takes the fused kernel on
-        cpu (measured 2x the multi-launch kernels there) and the multi-launch kernels on CUDA (the fused
-        one, where a frame block fits the shared memory per block, up to 19,200 vertices for one frame on
-        an H100, measured no faster there: see :func:`~.fused.choose_fused`); :attr:`fused` says which (None:
+        cpu (measured 2x the multi-launch kernels there) and on CUDA where a frame block fits the shared
+        memory per block (up to 19,200 vertices for one frame on an H100; measured 1.55x the
+        multi-launch kernels there with sliced-ELL tables, :func:`~.fused.cuda_auto`), else the
+        multi-launch kernels (see :func:`~.fused.choose_fused`); :attr:`fused` says which (None:
         multi-launch).
     frames_per_block, block_dim : the fused kernel's frames per block (1, 2, 3, 4 or 8) and threads
-        per block (CUDA); default: 8 frames, one lane on cpu; 3 frames, 256 threads on CUDA. A preview
+        per block (CUDA); default: 8 frames, one lane on cpu; 3 frames, 512 threads on CUDA. A preview
         frame on CUDA runs in one block of :data:`~.fused.PREVIEW_BLOCK_DIM` threads.
     """
 
