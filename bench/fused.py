@@ -157,14 +157,11 @@ def copy_bandwidth(device, nbytes=1 << 30) -> float:
 def variants(device) -> list[dict]:
     if wp_device(device).is_cpu:
         return [dict(frames_per_block=f) for f in (1, 4, 8)]
-    # Every form at the shapes it allows: the sliced-ELL tables at every shape, the CSR tables of the
-    # earlier runs at the two shapes fastest with them, the frame-lane form up to 1024 threads; one run
-    # times them all on one card.
+    # The sliced-ELL tables at every shape, the CSR tables of the earlier runs at the two shapes fastest
+    # with them: one run times both layouts on one card.
     shapes = ((1, 128), (1, 256), (1, 512), (1, 1024), (2, 256), (2, 512), (3, 256), (3, 512))
-    lanes = ((2, 512), (2, 1024), (3, 512), (3, 768), (3, 1024), (4, 1024))
     return ([dict(frames_per_block=f, block_dim=b, layout="slice") for f, b in shapes]
-            + [dict(frames_per_block=f, block_dim=b, layout="csr") for f, b in ((1, 512), (3, 256))]
-            + [dict(frames_per_block=f, block_dim=b, layout="lanes") for f, b in lanes])
+            + [dict(frames_per_block=f, block_dim=b, layout="csr") for f, b in ((1, 512), (3, 256))])
 
 
 def fused_pipeline(plan, device, layout=None, frames_per_block=None, block_dim=None):

@@ -21,12 +21,11 @@ _CUDA = wp.get_cuda_device_count() > 0
 
 def _variants(dev: str):
     """(frames_per_block, block_dim, CUDA form): on cuda, block sizes smaller and larger than the level
-    sizes, each form (kernels/fused.py's two table layouts, kernels/fused_lanes.py), partial warps."""
+    sizes, both table layouts, a partial warp."""
     if dev == "cpu":
         return [(1, None, None), (8, None, None)]          # 9 frames: 8 + a partial block of 1
     return [(1, 32, "slice"), (1, 256, "slice"), (2, 64, "slice"), (3, 128, "slice"), (4, 512, "slice"),
-            (3, 128, "csr"), (1, 32, "lanes"), (2, 1024, "lanes"), (3, 96, "lanes"), (3, 45, "lanes"),
-            (4, 256, "lanes")]
+            (3, 45, "slice"), (3, 128, "csr")]
 
 
 @pytest.mark.parametrize("local", [False, True], ids=["global", "local"])
@@ -89,9 +88,6 @@ def test_auto_choice_on_cuda():
         _choose_fused(dev, big, "fused", None, None)
     with pytest.raises(ValueError, match="block_dim must be at most 512"):   # registers capped for 512
         _choose_fused(dev, 100, "fused", 2, 1024, "slice")
-    assert _choose_fused(dev, 100, "fused", 2, 1024, "lanes").block_dim == 1024      # the frame-lane form
-    with pytest.raises(ValueError, match="frames_per_block must be one of"):
-        _choose_fused(dev, 100, "fused", 8, 256, "lanes")
 
 
 def test_out_and_host_warp_arrays(tables, device):  # noqa: F811
@@ -133,7 +129,7 @@ import warp as wp
 wp.config.enable_cpu_blocks = True          # Warp's cpu device then runs block_dim lanes with barriers
 wp.config.quiet = True
 wp.init()
-from warpwave.kernels import fused as FK, fused_lanes as FL
+from warpwave.kernels import fused as FK
 from warpwave.warp_backend import _fused_tables
 d = np.load(sys.argv[1], allow_pickle=True)
 N, A, sizes = list(d["N"]), list(d["A"]), [int(s) for s in d["sizes"]]
@@ -142,12 +138,10 @@ maps = wp.array(d["maps"].astype(np.float32), dtype=wp.mat33, device="cpu")
 tb = _fused_tables(N, A, sizes, maps, 1, vec(d["S0"]), vec(d["T0"]), "cpu")
 src = wp.array(d["S"].astype(np.float32), dtype=wp.vec3, device="cpu")
 out = {}
-# (form, frames per block, threads): the vertex-per-thread form with both table layouts, and the
-# frame-lane form with whole warps, idle lanes (3 frames: 30 of 32 busy) and a partial warp (45 threads)
-for form, fpb, bd in (("slice", 2, 32), ("csr", 2, 32), ("lanes", 1, 32), ("lanes", 2, 64), ("lanes", 3, 32),
-                      ("lanes", 3, 45), ("lanes", 4, 32)):
+# (table layout, frames per block, threads): both layouts, whole warps and a partial one (45 threads)
+for form, fpb, bd in (("slice", 2, 32), ("csr", 2, 32), ("slice", 3, 45), ("slice", 1, 64)):
     dst = wp.zeros_like(src)
-    kernel = FL.retarget_kernel(1024, fpb) if form == "lanes" else FK.retarget_kernel(1024, fpb, form)
+    kernel = FK.retarget_kernel(1024, fpb, form)
     wp.launch_tiled(kernel, dim=[-(-src.shape[0] // fpb)], inputs=[src, dst, tb], block_dim=bd, device="cpu")
     out[f"{form} {fpb}x{bd}"] = dst.numpy()
 np.savez(sys.argv[2], **out)
@@ -155,9 +149,8 @@ np.savez(sys.argv[2], **out)
 
 
 def test_tiled_kernel_with_real_lanes_on_cpu(tables, tmp_path):  # noqa: F811
-    """The CUDA forms (shared tile, tile_scatter_masked barriers, rounds of writes and a partial last
-    frame block; both table layouts and the frame-lane form, kernels/fused_lanes.py) on Warp's cpu
-    device with ``enable_cpu_blocks`` (real lanes and
+    """The CUDA form (shared tile, tile_scatter_masked barriers, rounds of writes and a partial last
+    frame block; both table layouts) on Warp's cpu device with ``enable_cpu_blocks`` (real lanes and
     barriers), in a subprocess so that the setting does not change this process's kernels."""
     import subprocess
     import sys
@@ -177,7 +170,7 @@ def test_tiled_kernel_with_real_lanes_on_cpu(tables, tmp_path):  # noqa: F811
                    check=True, timeout=600)
     ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
     got = np.load(tmp_path / "out.npz")
-    assert len(got.files) == 7
+    assert len(got.files) == 4
     for name in got.files:
         assert_close(got[name], ref, tol(S - S0, S0, T0), f"retarget fused {name}, cpu lanes")
     # the same operation order in every form: the two table layouts agree bit for bit

@@ -16,18 +16,18 @@ from .tables import upload_csr
 
 try:        # the fused kernels need Warp's tile API (tile_scatter_masked, block_dim); older Warp: multi
     from ..kernels import fused as FK
-    from ..kernels import fused_lanes as FL
 except (AttributeError, TypeError, ImportError):      # pragma: no cover - depends on the Warp version
-    FK = FL = None
+    FK = None
 
-# The CUDA forms of the fused kernel: a thread per vertex reading sliced-ELL ("slice") or CSR ("csr")
-# tables (kernels/fused.py), or a lane per frame (kernels/fused_lanes.py, sliced ELL).
-LAYOUTS = ("slice", "csr", "lanes")
+# The tables the CUDA form reads: sliced ELL ("slice", the default) or CSR ("csr", kept to time the two
+# on one card). A form with one lane per frame (48721ab) measured slower on an H200 and was removed.
+LAYOUTS = ("slice", "csr")
 
 
 def max_block_dim(frames_per_block: int, layout: str) -> int:
-    """Most threads per block of the CUDA form ``layout`` (its registers are capped to fit)."""
-    return FL.MAX_BLOCK_DIM if layout == "lanes" else FK.MAX_BLOCK_DIM[frames_per_block]
+    """Most threads per block of the CUDA form (its registers are capped to fit); the same for both
+    table layouts."""
+    return FK.MAX_BLOCK_DIM[frames_per_block]
 
 
 def sliced_ell(mats: list[sp.csr_matrix], col_offsets, slice_rows: int = 32) -> tuple[np.ndarray, ...]:
@@ -136,10 +136,7 @@ class FusedChoice:
         if layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
         self.layout = "csr" if capacity == "cpu" else layout
-        if self.layout == "lanes":
-            self.kernel = FL.retarget_kernel(capacity, frames_per_block)
-        else:
-            self.kernel = FK.retarget_kernel(capacity, frames_per_block, self.layout)
+        self.kernel = FK.retarget_kernel(capacity, frames_per_block, self.layout)
         self._scratch = {}           # cpu: thread id -> its (1, V_n) row of the frame-block type
         self._lock = threading.Lock()
 
@@ -186,9 +183,6 @@ def choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim, layo
     if kernel == "auto" and cuda_auto() == "multi":
         return None
     limit = int(device.max_shared_memory_per_block)
-    if layout == "lanes" and frames_per_block is not None and frames_per_block not in FL.FRAMES_PER_BLOCK:
-        raise ValueError(f"frames_per_block must be one of {FL.FRAMES_PER_BLOCK} with layout='lanes', "
-                         f"got {frames_per_block!r}")
     if frames_per_block is not None and bd > max_block_dim(frames_per_block, layout):
         raise ValueError(f"block_dim must be at most {max_block_dim(frames_per_block, layout)} with "
                          f"frames_per_block={frames_per_block} on CUDA, got {bd}")
