@@ -164,6 +164,19 @@ def variants(device) -> list[dict]:
             + [dict(frames_per_block=f, block_dim=b, layout="csr") for f, b in ((1, 512), (3, 256))])
 
 
+def multi_csr_pipeline(plan, device):
+    """``plan``'s multi-launch pipeline reading plain CSR tables (``warp_bridge.tables.ROW_SLICE`` 0)."""
+    from warpwave.warp_bridge import tables
+
+    kind = "cpu" if wp_device(device).is_cpu else "cuda"
+    saved = tables.ROW_SLICE[kind]
+    tables.ROW_SLICE[kind] = 0
+    try:
+        return plan.pipeline(device, kernel="multi")
+    finally:
+        tables.ROW_SLICE[kind] = saved
+
+
 def fused_pipeline(plan, device, layout=None, frames_per_block=None, block_dim=None):
     """``plan``'s pipeline with the fused kernel of this form and shape (ValueError where it does not
     fit); the one-frame preview kernel takes the same form."""
@@ -238,6 +251,13 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
         res["agreement"].append(dict(workload=plan.name, path="multi", max_err=float(np.abs(got_multi - ref).max()),
                                      bound=bound))
         pipes = [("multi", {}, multi)]
+        if dev.is_cuda:        # the multi-launch kernels on the CSR tables of before 2026-12-21, same run
+            multi_csr = multi_csr_pipeline(plan, device)
+            got = multi_csr.retarget(few)
+            res["agreement"].append(dict(workload=plan.name, path="multi, CSR tables",
+                                         max_err=float(np.abs(got - ref).max()), bound=bound,
+                                         equal_to_multi=bool(np.array_equal(got, got_multi))))
+            pipes.append(("multi, CSR tables", {}, multi_csr))
         # The fused variants wherever they fit, also where "auto" keeps the multi-launch kernels (CUDA),
         # so each run times both kernels on one card.
         for kw in variants(device):
@@ -280,6 +300,8 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
             # preview, one frame
             one = plan.frames(1, start=7)[0]
             prev = [("multi", multi), (f"auto {auto.fused}", auto)]
+            if dev.is_cuda:
+                prev.append(("multi, CSR tables", multi_csr_pipeline(plan, device)))
             if dev.is_cuda:            # the fused preview (one block, PREVIEW_BLOCK_DIM threads) where it fits
                 for layout in ("slice", "csr"):
                     try:

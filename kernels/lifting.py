@@ -16,8 +16,9 @@ same buffer holds the coefficients in place: coarse at ``[0, V_0)``, level-``j``
 Tables (built once on the host, read-only, shared by all frames), passed as ``wp.struct`` arguments
 so that a launch names one table instead of matching a dozen positional arrays:
 
-- :class:`Csr`: one sparse matrix as CSR: ``ptr`` (rows + 1,) int32, ``idx`` int32 column indices,
-  ``w`` float32 weights.
+- :class:`Csr`: one sparse matrix by rows, CSR (``slice`` 0: ``ptr`` (rows + 1,) int32) or sliced ELL
+  (``slice`` 32, the CUDA default: a warp's 32 rows side by side, ``ptr`` the slices' offsets), ``idx``
+  int32 column indices, ``w`` float32 weights; :func:`row_span` reads a row in either.
 - :class:`Level`: the tables of level ``j``: ``p`` the prediction ``N^j`` (n_j x V_j; row ``k`` is the
   stencil of new vertex ``V_j + k``, indices are old vertices in ``[0, V_j)``), ``u`` the update
   ``alpha^j`` (V_j x n_j; row ``i`` lists the new vertices that update old vertex ``i``, as *local*
@@ -86,10 +87,17 @@ Block = wp.types.matrix(shape=(FRAMES_PER_THREAD, 3), dtype=wp.float32)
 
 @wp.struct
 class Csr:
-    """One sparse matrix in CSR form: ``ptr`` (rows + 1,) int32, ``idx`` int32, ``w`` float32."""
+    """One sparse matrix by rows: ``idx`` int32, ``w`` float32 and ``ptr`` int32, in one of two layouts.
+
+    ``slice == 0``: CSR, ``ptr`` (rows + 1,), row ``k``'s entries ``ptr[k] .. ptr[k+1] - 1``.
+    ``slice == S > 0``: sliced ELL, ``ptr`` (slices + 1,): slice ``s`` (rows ``S s .. S s + S - 1``)
+    holds ``(ptr[s+1] - ptr[s]) / S`` entries per row, entry ``e`` of row ``k`` at
+    ``ptr[s] + e S + k % S`` (rows shorter than their slice padded with weight 0), so the 32 threads of
+    a warp, which take 32 consecutive rows, read one entry of all their rows from one line (S = 32)."""
     ptr: wp.array(dtype=wp.int32)
     idx: wp.array(dtype=wp.int32)
     w: wp.array(dtype=wp.float32)
+    slice: int
 
 
 @wp.struct
@@ -119,15 +127,27 @@ def block_frames(block: int, frames: int):
 
 
 @wp.func
-def entries4(t: Csr, e: int, end: int):
-    """CSR entries e .. e + 3 of a row of ``t`` ending at ``end``: (index, weight) x 4; past the end the
-    index is clamped to the row's last entry and the weight is 0 (adds an exact zero)."""
-    last = end - 1
-    b = wp.min(e + 1, last)
-    c = wp.min(e + 2, last)
-    d = wp.min(e + 3, last)
-    return (t.idx[e], t.w[e], t.idx[b], wp.where(e + 1 < end, t.w[b], 0.0), t.idx[c],
-            wp.where(e + 2 < end, t.w[c], 0.0), t.idx[d], wp.where(e + 3 < end, t.w[d], 0.0))
+def row_span(t: Csr, k: int):
+    """(first entry, end, stride) of row ``k`` of ``t`` in either layout (see :class:`Csr`)."""
+    if t.slice == 0:
+        return t.ptr[k], t.ptr[k + 1], 1
+    s = k // t.slice
+    start = t.ptr[s]
+    first = start + k % t.slice
+    return first, first + (t.ptr[s + 1] - start), t.slice
+
+
+@wp.func
+def entries4(t: Csr, e: int, end: int, stride: int):
+    """Entries e, e + stride, e + 2 stride, e + 3 stride of a row of ``t`` ending at ``end``: (index,
+    weight) x 4; past the end the index is clamped to the row's last entry and the weight is 0 (adds an
+    exact zero)."""
+    last = end - stride
+    b = wp.min(e + stride, last)
+    c = wp.min(e + 2 * stride, last)
+    d = wp.min(e + 3 * stride, last)
+    return (t.idx[e], t.w[e], t.idx[b], wp.where(e + stride < end, t.w[b], 0.0), t.idx[c],
+            wp.where(e + 2 * stride < end, t.w[c], 0.0), t.idx[d], wp.where(e + 3 * stride < end, t.w[d], 0.0))
 
 
 @wp.func
@@ -165,10 +185,9 @@ def analysis_predict(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.ve
     for r in range(FB):
         if r < nb:
             d[r] = d[r] - n
-    e = lv.p.ptr[k]
-    end = lv.p.ptr[k + 1]
+    e, end, step = row_span(lv.p, k)
     while e < end:
-        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.p, e, end)
+        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.p, e, end, step)
         na = wp.vec3(0.0)
         nb_ = wp.vec3(0.0)
         nc = wp.vec3(0.0)
@@ -183,7 +202,7 @@ def analysis_predict(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.ve
                 f = fr[r]
                 d[r] = d[r] - wa * (src[f, ja] - na) - wb * (src[f, jb] - nb_) - wc * (src[f, jc] - nc) \
                     - wd * (src[f, jd] - nd)
-        e = e + 4
+        e = e + 4 * step
     store_block(dst, fr, nb, i, d)
 
 
@@ -202,16 +221,15 @@ def analysis_update(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec
         for r in range(FB):
             if r < nb:
                 c[r] = c[r] - n
-    e = lv.u.ptr[i]
-    end = lv.u.ptr[i + 1]
+    e, end, step = row_span(lv.u, i)
     while e < end:
-        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.u, e, end)
+        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.u, e, end, step)
         for r in range(FB):
             if r < nb:
                 f = fr[r]
                 c[r] = c[r] + wa * dst[f, v_old + ja] + wb * dst[f, v_old + jb] + wc * dst[f, v_old + jc] \
                     + wd * dst[f, v_old + jd]
-        e = e + 4
+        e = e + 4 * step
     store_block(dst, fr, nb, i, c)
 
 
@@ -236,10 +254,9 @@ def analysis_update_map_synthesis(src: wp.array2d(dtype=wp.vec3), dst: wp.array2
             if r < nb:
                 c[r] = c[r] - n
     back = Block()
-    e = lv.u.ptr[i]
-    end = lv.u.ptr[i + 1]
+    e, end, step = row_span(lv.u, i)
     while e < end:
-        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.u, e, end)
+        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.u, e, end, step)
         ma = v_old + ja
         mb = v_old + jb
         mc = v_old + jc
@@ -267,7 +284,7 @@ def analysis_update_map_synthesis(src: wp.array2d(dtype=wp.vec3), dst: wp.array2
                     dc = xc * dc
                     dd = xd * dd
                 back[r] = back[r] + wa * da + wb * db + wc * dc + wd * dd
-        e = e + 4
+        e = e + 4 * step
     mi = maps[i]
     t = wp.vec3(0.0)
     if add_target != 0:
@@ -291,10 +308,9 @@ def synthesis_update(old_src: wp.array2d(dtype=wp.vec3), coef: wp.array2d(dtype=
     fr = block_frames(block, dst.shape[0])
     nb = wp.min(FB, dst.shape[0] - block * FB)    # real frames in this block
     c = load_block(old_src, fr, i)
-    e = lv.u.ptr[i]
-    end = lv.u.ptr[i + 1]
+    e, end, step = row_span(lv.u, i)
     while e < end:
-        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.u, e, end)
+        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.u, e, end, step)
         ma = v_old + ja
         mb = v_old + jb
         mc = v_old + jc
@@ -314,7 +330,7 @@ def synthesis_update(old_src: wp.array2d(dtype=wp.vec3), coef: wp.array2d(dtype=
                     f = fr[r]
                     c[r] = c[r] - wa * (xa * coef[f, ma]) - wb * (xb * coef[f, mb]) - wc * (xc * coef[f, mc]) \
                         - wd * (xd * coef[f, md])
-        e = e + 4
+        e = e + 4 * step
     if add_target != 0:
         t = rt.target_neutral[i]
         for r in range(FB):
@@ -344,15 +360,14 @@ def synthesis_predict(coef: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.
         for r in range(FB):
             if r < nb:
                 x[r] = x[r] + t
-    e = lv.p.ptr[k]
-    end = lv.p.ptr[k + 1]
+    e, end, step = row_span(lv.p, k)
     while e < end:
-        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.p, e, end)
+        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.p, e, end, step)
         for r in range(FB):
             if r < nb:
                 f = fr[r]
                 x[r] = x[r] + wa * dst[f, ja] + wb * dst[f, jb] + wc * dst[f, jc] + wd * dst[f, jd]
-        e = e + 4
+        e = e + 4 * step
     store_block(dst, fr, nb, i, x)
 
 
@@ -364,15 +379,14 @@ def subdivide_predict(dst: wp.array2d(dtype=wp.vec3), lv: Level):
     fr = block_frames(block, dst.shape[0])
     nb = wp.min(FB, dst.shape[0] - block * FB)    # real frames in this block
     x = Block()
-    e = lv.p.ptr[k]
-    end = lv.p.ptr[k + 1]
+    e, end, step = row_span(lv.p, k)
     while e < end:
-        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.p, e, end)
+        ja, wa, jb, wb, jc, wc, jd, wd = entries4(lv.p, e, end, step)
         for r in range(FB):
             if r < nb:
                 f = fr[r]
                 x[r] = x[r] + wa * dst[f, ja] + wb * dst[f, jb] + wc * dst[f, jc] + wd * dst[f, jd]
-        e = e + 4
+        e = e + 4 * step
     store_block(dst, fr, nb, lv.v_old + k, x)
 
 

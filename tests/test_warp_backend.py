@@ -325,6 +325,31 @@ def test_retarget_equals_oracle(tables, device, local):
     assert_close(p.retarget(S0), T0, 4 * EPS32 * (np.abs(S0).max() + np.abs(T0).max()), "zero displacement")
 
 
+@pytest.mark.parametrize("local", [False, True], ids=["global", "local"])
+def test_both_table_layouts_on_cpu(tables, monkeypatch, local):
+    """The multi-launch kernels read sliced-ELL tables on CUDA and CSR on cpu (warp_bridge/tables.py,
+    ROW_SLICE): the CUDA layout on the cpu device gives the same results bit for bit (the same entries
+    in the same order; padding adds exact zeros), through every kernel (analysis, synthesis, the
+    level-0 map, subdivision, the retarget)."""
+    from warpwave.warp_bridge import tables as T
+
+    N, A, s = tables
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(12), local)
+    C0 = np.random.default_rng(13).normal(size=(5, s[0], 3))
+    got = {}
+    for rows in (0, 32, 5):                  # CSR, a warp per slice, and slices that split a warp's rows
+        monkeypatch.setitem(T.ROW_SLICE, "cpu", rows)
+        p = WarpRetargetPipeline(N, A, maps, S0, T0, device="cpu", details_identity_from=k, kernel="multi")
+        assert all(lv.p.slice == rows and lv.u.slice == rows for lv in p.levels)
+        ww = WarpWavelets(N, A, device="cpu")
+        got[rows] = (p.retarget(S), ww.analyze_flat(S), ww.synthesize_flat(S - S0),
+                     WarpSubdivision(N, device="cpu").subdivide(C0))
+    ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
+    assert_close(got[32][0], ref, tol(S - S0, S0, T0), "retarget multi-launch, sliced tables")
+    for rows in (32, 5):
+        assert all(np.array_equal(a, b) for a, b in zip(got[rows], got[0]))
+
+
 def test_base_maps_only_means_identity_details(tables, device):
     N, A, s = tables
     S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(9), local=False, frames=3)

@@ -12,7 +12,7 @@ import warp as wp
 
 from ..checks import check_int
 from .launch import kernel_inputs
-from .tables import upload_csr
+from .tables import sliced_ell, upload_csr
 
 try:        # the fused kernels need Warp's tile API (tile_scatter_masked, block_dim); older Warp: multi
     from ..kernels import fused as FK
@@ -28,41 +28,6 @@ def max_block_dim(frames_per_block: int, layout: str) -> int:
     """Most threads per block of the CUDA form (its registers are capped to fit); the same for both
     table layouts."""
     return FK.MAX_BLOCK_DIM[frames_per_block]
-
-
-def sliced_ell(mats: list[sp.csr_matrix], col_offsets, slice_rows: int = 32) -> tuple[np.ndarray, ...]:
-    """The CSR matrices ``mats`` (one per level) in sliced ELL: each level's rows in slices of
-    ``slice_rows``; slice ``s`` holds ``width_s`` (its longest row) entries per row, entry ``e`` of its
-    row ``r`` at ``off[s] + e * slice_rows + r``, so the rows of one warp read entry ``e`` from one line.
-    A row shorter than its slice is padded with its last index and weight 0 (an exact zero added to a
-    value the row reads anyway; an empty row pads with index 0)::
-
-        slice s, rows r0..r0+31 ->  off[s]: [row r0 e0, row r0+1 e0, ..., row r0+31 e0,
-                                             row r0 e1, ...                          ] (width_s x 32)
-
-    Returns ``lvl`` (levels,) int32 (level j's first slice), ``off`` (slices + 1,) int32, ``idx`` int32
-    column indices plus ``col_offsets[j]`` (global vertices), ``w`` float32."""
-    lvl, offs, idx, w = [], [0], [], []
-    for m, c0 in zip(mats, col_offsets):
-        lvl.append(len(offs) - 1)
-        n = m.shape[0]
-        lens = np.diff(m.indptr)
-        for r0 in range(0, n, slice_rows):
-            rows = np.arange(r0, min(r0 + slice_rows, n))
-            width = int(lens[rows].max())
-            e = np.arange(width)[:, None]                               # (width, 1)
-            real = e < lens[rows][None, :]                             # (width, rows)
-            src = m.indptr[rows][None, :] + np.minimum(e, np.maximum(lens[rows] - 1, 0)[None, :])
-            block_i = np.zeros((width, slice_rows), np.int64)
-            block_w = np.zeros((width, slice_rows), np.float64)
-            if m.nnz:
-                block_i[:, :len(rows)] = np.where(lens[rows][None, :] > 0, m.indices[np.minimum(src, m.nnz - 1)] + c0, 0)
-                block_w[:, :len(rows)] = np.where(real, m.data[np.minimum(src, m.nnz - 1)], 0.0)
-            idx.append(block_i.ravel())
-            w.append(block_w.ravel())
-            offs.append(offs[-1] + width * slice_rows)
-    cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts and sum(map(len, parts)) else np.zeros(1, dt)  # noqa: E731
-    return (np.asarray(lvl, np.int32), np.asarray(offs, np.int32), cat(idx, np.int32), cat(w, np.float32))
 
 
 def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, device) -> "FK.FusedTables":

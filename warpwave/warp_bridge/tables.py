@@ -1,7 +1,7 @@
 """Host tables (checked float64 CSR operators) and their device form, uploaded once per object.
 
 Device form (:mod:`warpwave.kernels.lifting`): one :class:`~warpwave.kernels.lifting.Level` struct
-per level (prediction and update CSR, V_j) and one
+per level (prediction and update rows, sliced ELL by default, V_j) and one
 :class:`~warpwave.kernels.lifting.RetargetTables` (neutrals, coefficient maps, target residual; the
 plain transform gets one-element stand-ins that no launch reads). The fused kernel's tables are in
 :mod:`.fused`.
@@ -67,10 +67,64 @@ def upload_csr(m: sp.csr_matrix, device) -> tuple:
             wp.array(w, dtype=wp.float32, device=device))
 
 
-def csr_struct(m: sp.csr_matrix, device) -> K.Csr:
-    """:func:`upload_csr` as a :class:`~warpwave.kernels.lifting.Csr` struct."""
+def sliced_ell(mats: list[sp.csr_matrix], col_offsets, slice_rows: int = 32) -> tuple[np.ndarray, ...]:
+    """The CSR matrices ``mats`` (one per level) in sliced ELL: each level's rows in slices of
+    ``slice_rows``; slice ``s`` holds ``width_s`` (its longest row) entries per row, entry ``e`` of its
+    row ``r`` at ``off[s] + e * slice_rows + r``, so the rows of one warp read entry ``e`` from one line.
+    A row shorter than its slice is padded with its last index and weight 0 (an exact zero added to a
+    value the row reads anyway; an empty row pads with index 0)::
+
+        slice s, rows r0..r0+31 ->  off[s]: [row r0 e0, row r0+1 e0, ..., row r0+31 e0,
+                                             row r0 e1, ...                          ] (width_s x 32)
+
+    Returns ``lvl`` (levels,) int32 (level j's first slice), ``off`` (slices + 1,) int32, ``idx`` int32
+    column indices plus ``col_offsets[j]`` (global vertices), ``w`` float32."""
+    lvl, offs, idx, w = [], [0], [], []
+    for m, c0 in zip(mats, col_offsets):
+        lvl.append(len(offs) - 1)
+        n = m.shape[0]
+        lens = np.diff(m.indptr)
+        for r0 in range(0, n, slice_rows):
+            rows = np.arange(r0, min(r0 + slice_rows, n))
+            width = int(lens[rows].max())
+            e = np.arange(width)[:, None]                               # (width, 1)
+            real = e < lens[rows][None, :]                             # (width, rows)
+            src = m.indptr[rows][None, :] + np.minimum(e, np.maximum(lens[rows] - 1, 0)[None, :])
+            block_i = np.zeros((width, slice_rows), np.int64)
+            block_w = np.zeros((width, slice_rows), np.float64)
+            if m.nnz:
+                block_i[:, :len(rows)] = np.where(lens[rows][None, :] > 0, m.indices[np.minimum(src, m.nnz - 1)] + c0, 0)
+                block_w[:, :len(rows)] = np.where(real, m.data[np.minimum(src, m.nnz - 1)], 0.0)
+            idx.append(block_i.ravel())
+            w.append(block_w.ravel())
+            offs.append(offs[-1] + width * slice_rows)
+    cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts and sum(map(len, parts)) else np.zeros(1, dt)  # noqa: E731
+    return (np.asarray(lvl, np.int32), np.asarray(offs, np.int32), cat(idx, np.int32), cat(w, np.float32))
+
+
+# Rows per slice of the multi-launch kernels' tables (:class:`~warpwave.kernels.lifting.Csr`) per device
+# kind. CUDA: 32, a warp's consecutive rows, so that a warp reads one entry of its 32 rows from one
+# line. cpu: 0, plain CSR (one thread walks its row; sliced ELL measured 1.4x slower there, 15.7 against
+# 11.2 ms for 64 paper-scale frames, bit-identical results). Setting "cuda" to 0 restores the CSR
+# tables of before 2026-12-21 (bench/fused.py times both on one card).
+ROW_SLICE = {"cpu": 0, "cuda": 32}
+
+
+def csr_struct(m: sp.csr_matrix, device, slice_rows: int | None = None) -> K.Csr:
+    """``m`` as a :class:`~warpwave.kernels.lifting.Csr` struct: sliced ELL of ``slice_rows`` rows
+    (default :data:`ROW_SLICE` for the device's kind) or, with 0, plain CSR (:func:`upload_csr`)."""
+    if slice_rows is None:
+        slice_rows = ROW_SLICE["cpu" if wp.get_device(device).is_cpu else "cuda"]
+    slice_rows = int(slice_rows)
     t = K.Csr()
-    t.ptr, t.idx, t.w = upload_csr(m, device)
+    t.slice = slice_rows
+    if slice_rows == 0:
+        t.ptr, t.idx, t.w = upload_csr(m, device)
+    else:
+        _, off, idx, w = sliced_ell([m], [0], slice_rows)
+        t.ptr = wp.array(off, dtype=wp.int32, device=device)
+        t.idx = wp.array(idx, dtype=wp.int32, device=device)
+        t.w = wp.array(w, dtype=wp.float32, device=device)
     return t
 
 
