@@ -92,6 +92,27 @@ def test_ground_truth_within_bounds_of_the_same_topology(variant, ict, ict_remes
     assert np.all(flips <= ref_flips)
 
 
+def test_own_rims_matched_rim_to_rim(ict, retri_identity, retri_identity_closed, retri_transfer,
+                                     retri_transfer_closed):
+    """A target vertex on the target's own mouth or eye rim goes to the source rim point at the same
+    arc length between the rim's corners (correspondence/rims.py): every one of the open variant's 158
+    inner-rim vertices, none on the closed one (no rims of its own). Their source points against the
+    ground truth on 2x identity000, measured: mean 0.015 cm, largest 0.057 cm (0.017 / 0.155 cm by
+    closest point alone, a lower-lip vertex by the mouth corner slid one rim vertex along; on 2x
+    identity001 and 003 the largest mouth-rim error falls from 0.76 / 0.49 cm to 0.11 / 0.05 cm at jaw
+    open, bench/RESULTS.md). Bound 0.1 cm: a fifth of the target's 0.5 cm edges."""
+    from warpwave.mesh import MeshTopology
+
+    v, f = ict["neutral"], ict["faces"]
+    assert retri_transfer_closed.quality.rim_matched == 0
+    loops = sorted(MeshTopology.from_faces(retri_identity["faces"]).boundary_loops, key=len)[:-1]
+    rim = np.concatenate(loops)
+    assert retri_transfer.quality.rim_matched == len(rim) == 158
+    err = np.linalg.norm(retri_transfer.source_map[rim] @ v - gt_points(retri_identity, f, v)[rim], axis=1)
+    print(f"own-rim vertices: source point off the ground truth mean {err.mean():.4f}, max {err.max():.4f} cm")
+    assert err.max() < 0.1 and err.mean() < 0.03
+
+
 # Figures on the other bundled identities (bench/any_topology.py: the same ground truth at 2x, the 12
 # poses of bench/quality.py), measured, open variant: identity001 mean ratio 1.00-1.45 outside the
 # lids, blink 2.61x, worst vertex up to 9.4x (surprise), 1 face flipped more than the reference

@@ -39,6 +39,7 @@ from .landmarks import MIN_LANDMARKS, LandmarkPairs, resolve_pairs
 from .maps import bary_rows, reach_weight
 from .project import project_fine
 from .quality import CorrespondenceQuality
+from .rims import rim_points_on_fine
 from .target import TargetMesh, check_target
 
 __all__ = ["transfer", "FitOptions", "CorrespondenceQuality", "LandmarkPairs", "MIN_LANDMARKS", "BLEND_START",
@@ -174,6 +175,13 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
                                               edges, np.asarray(target.topology.vertex_boundary, dtype=bool))
     tface[ids], tbary[ids], tdist[ids] = rface, rbary, rdist
     info["cut_off_repaired"] = int(ids.size)
+    # A vertex on one of the target's own inner rims (mouth, eyes) goes to the fine rim point at the same
+    # normalised arc length between the rim's corners, measured in source space (rims.py).
+    ids, rface, rbary = rim_points_on_fine(pairs, target.topology, p_skin, lm_t, h.topology(h.levels), x_src,
+                                           lm_rows @ x_src, ff)
+    tface[ids], tbary[ids] = rface, rbary
+    tdist[ids] = np.linalg.norm(np.einsum("nk,nkd->nd", rbary, vertices_out[ff[rface]]) - p_skin[ids], axis=1)
+    info["rim_matched"] = int(ids.size)
     d0, width = blend_start * target.diagonal, blend_width * target.diagonal
     reach_skin = reach_weight(tdist, d0, width)
     reach = np.zeros(len(target.vertices))
@@ -360,4 +368,4 @@ def _measure(x, ff, covered, target: TargetMesh, face_under, lm_rows, lm_t, reac
         landmark_mean=float(res.mean()), landmark_max=float(res.max()), reached=float(np.mean(rs >= 0.99)),
         reach_mean=float(rs.mean()), components=target.components, dropped_vertices=target.dropped_vertices,
         excluded=tuple(exclude), blend_start=d0, blend_width=width, seconds=seconds,
-        cut_off_repaired=info.get("cut_off_repaired", 0), steps=info["steps"])
+        cut_off_repaired=info.get("cut_off_repaired", 0), rim_matched=info.get("rim_matched", 0), steps=info["steps"])

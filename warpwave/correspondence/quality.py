@@ -29,7 +29,8 @@ class CorrespondenceQuality:
     pieces, dropped_vertices: target vertices off the skin component (zero rows in T), excluded: source
     regions without a data term; seconds: wall time of the whole transfer; cut_off_repaired: target
     vertices whose closest fine point was cut off from their whole ring's and that were moved to the
-    ring's sheet (:mod:`.consistency`).
+    ring's sheet (:mod:`.consistency`); rim_matched: target vertices on the target's own mouth or eye
+    rims matched to the source's rim by arc length between the rim's corners (:mod:`.rims`).
     """
 
     fine_vertices: int
@@ -55,6 +56,7 @@ class CorrespondenceQuality:
     blend_width: float
     seconds: float
     cut_off_repaired: int = 0
+    rim_matched: int = 0
     steps: list = field(default_factory=list, compare=False)
 
     @property
@@ -120,7 +122,8 @@ class CorrespondenceQuality:
             f"blend from {self.blend_start:.4g} over {self.blend_width:.4g}); skin = 1 of {self.components} "
             f"pieces, {self.dropped_vertices} vertices dropped (they keep the neutral)",
             f"  excluded source regions: {', '.join(self.excluded) or 'none'}; {self.cut_off_repaired} target vertices "
-            f"cut off from their ring moved to its sheet; ok={self.ok}"
+            f"cut off from their ring moved to its sheet, {self.rim_matched} on the target's own rims matched rim to "
+            f"rim; ok={self.ok}"
             + ("" if self.ok else " (" + "; ".join(self.reasons) + ")"),
         ]
         return "\n".join(lines)

@@ -1,0 +1,171 @@
+"""Target vertices on the target's own inner rims (mouth, eye holes) matched rim to rim.
+
+The closest point on the fitted fine mesh lets a target rim vertex slide along the fine rim (measured on
+the re-triangulated 2x identity003, open variant, jaw open: a mouth-rim vertex 2 mm from the corner
+put one fine rim vertex along, 0.49 cm off against the same-topology result's 0.011). Each rim both
+faces have (found by its corner landmarks) is split at its two corners into the upper and the lower arc
+(the arc whose inner neighbours lie nearer the upper landmarks); a target rim vertex goes to the
+source fine rim point at the same normalised arc length on the same arc, the source side measured in
+source space, the arc-length fraction between corners mapped piecewise linearly through the other
+landmarks of the contour projected on their arc (those out of order are ignored)::
+
+    target rim   A +---+---+---+---+ B      s = arc length from A / arc length A..B (upper arc)
+    source rim   A o-o-o-o-o-o-o-o-o B      the point at the same s (fine vertices o, in source space)
+
+A corner is the rim point farthest along the line through the two corner landmarks (the landmarks lie
+0.15-0.3 cm off a pressed mouth's slit, where a projection lands up to 0.3 cm along the rim).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..mesh import edge_adjacency
+
+__all__ = ["RIM_GROUPS", "rim_points_on_fine"]
+
+# name: (corner A, corner B, upper arc's landmarks A -> B, lower arc's landmarks A -> B)
+RIM_GROUPS = {
+    "mouth": ("mp68_60", "mp68_64",
+              ("mp68_60_61", "mp68_61", "mp68_61_62", "mp68_62", "mp68_62_63", "mp68_63", "mp68_63_64"),
+              ("mp68_67_60", "mp68_67", "mp68_66_67", "mp68_66", "mp68_65_66", "mp68_65", "mp68_64_65")),
+    "eye_right": ("mp68_36", "mp68_39", ("mp68_36_37", "mp68_37", "mp68_37_38", "mp68_38", "mp68_38_39"),
+                  ("mp68_41_36", "mp68_41", "mp68_40_41", "mp68_40", "mp68_39_40")),
+    "eye_left": ("mp68_42", "mp68_45", ("mp68_42_43", "mp68_43", "mp68_43_44", "mp68_44", "mp68_44_45"),
+                 ("mp68_47_42", "mp68_47", "mp68_46_47", "mp68_46", "mp68_45_46")),
+}
+# A loop is a group's rim when both corner landmarks lie within this fraction of their distance of it.
+RIM_REACH = 0.5
+
+
+def _arc(x):
+    return np.r_[0.0, np.cumsum(np.linalg.norm(np.roll(x, -1, axis=0) - x, axis=1))]
+
+
+def _segments(p, x):
+    """Per point p (K, 3) and segment of the closed polyline x (n, 3): parameter t (K, n), distance (K, n)."""
+    ab = np.roll(x, -1, axis=0) - x
+    t = np.clip(np.einsum("kmd,md->km", p[:, None] - x[None], ab) / np.maximum((ab * ab).sum(axis=1), 1e-300), 0, 1)
+    return t, np.linalg.norm(x[None] + t[..., None] * ab[None] - p[:, None], axis=2)
+
+
+def _nearest_loop(corners, loops, x):
+    reach = RIM_REACH * np.linalg.norm(corners[0] - corners[1])
+    d = [_segments(corners, x[lp])[1].min(axis=1).max() for lp in loops]
+    k = int(np.argmin(d)) if d else -1
+    return loops[k] if k >= 0 and d[k] <= reach else None
+
+
+class _Rim:
+    """A loop split at its corners: normalised parameter s in [0, 1] from corner A to B on each arc."""
+
+    def __init__(self, loop, x, a, b, upper, lower, nbrs):
+        """loop (n,) vertex ids of x (V, 3); a, b (3,): the corner landmarks; upper, lower (K, 3): the
+        contours' landmarks; nbrs: (V, V) CSR edge adjacency."""
+        self.loop, self.x = loop, x[loop]
+        self.arc = _arc(self.x)
+        L = self.arc[-1]
+        ax = b - a
+        along = (self.x - a) @ ax
+        self.ua, ub = self.arc[np.argmin(along)], self.arc[np.argmax(along)]
+        self.fw = np.mod(ub - self.ua, L)
+        # each rim vertex's neighbours off the rim (itself where it has none): which side of the mouth
+        # or eye the arc's surface lies on
+        ring = nbrs[loop].tocoo()
+        off = ~np.isin(ring.col, loop)
+        count = np.bincount(ring.row[off], minlength=len(loop))[:, None]
+        total = np.zeros((len(loop), 3))
+        np.add.at(total, ring.row[off], x[ring.col[off]])
+        inside = np.where(count > 0, total / np.maximum(count, 1), self.x)
+        gap = (np.linalg.norm(inside[:, None] - upper[None], axis=2).min(axis=1)
+               - np.linalg.norm(inside[:, None] - lower[None], axis=2).min(axis=1))
+        fwd = np.mod(self.arc[:-1] - self.ua, L) < self.fw
+        self.ok = fwd.any() and (~fwd).any() and np.sign(gap[fwd].mean()) != np.sign(gap[~fwd].mean())
+        self.upper_forward = bool(self.ok and gap[fwd].mean() < 0)
+
+    def params(self, u):
+        """arc parameters u -> (side (+1 upper, -1 lower), s)."""
+        L = self.arc[-1]
+        r = np.mod(u - self.ua, L)
+        fwd = r < self.fw
+        s = np.where(fwd, r / self.fw, np.mod(self.ua - u, L) / (L - self.fw))
+        return np.where(fwd == self.upper_forward, 1, -1), s
+
+    def s_on(self, p, side):
+        """s of points p (K, 3) projected onto the arc of ``side``."""
+        t, d = _segments(p, self.x)
+        d[:, self.params(0.5 * (self.arc[:-1] + self.arc[1:]))[0] != side] = np.inf
+        seg = d.argmin(axis=1)
+        t = t[np.arange(len(p)), seg]
+        return self.params(self.arc[seg] + t * (self.arc[seg + 1] - self.arc[seg]))[1]
+
+    def at(self, side, s):
+        """(segment index, t) of the points at (side, s)."""
+        u = np.mod(np.where((side == 1) == self.upper_forward, self.ua + s * self.fw,
+                            self.ua - s * (self.arc[-1] - self.fw)), self.arc[-1])
+        seg = np.clip(np.searchsorted(self.arc, u, side="right") - 1, 0, len(self.loop) - 1)
+        return seg, (u - self.arc[seg]) / np.maximum(self.arc[seg + 1] - self.arc[seg], 1e-300)
+
+
+def _inner(loops):
+    loops = [np.asarray(lp) for lp in loops]
+    if len(loops) < 2:
+        return []
+    outer = int(np.argmax([len(lp) for lp in loops]))
+    return [lp for k, lp in enumerate(loops) if k != outer]
+
+
+def rim_points_on_fine(pairs, target_topo, target_x, lm_target, fine_topo, fine_x, lm_fine, ff):
+    """Fine-mesh points of the target vertices on the target's own inner rims.
+
+    pairs: LandmarkPairs (names); target_topo / target_x (V, 3): the target skin (compact ids);
+    lm_target (K, 3): the landmarks on the target; fine_topo / fine_x (Vn, 3): the fine mesh in source
+    space (its arc lengths are the source side's); lm_fine (K, 3): the landmarks on it; ff (Ff, 3).
+    Returns (target vertex ids (M,), fine face (M,), barycentric (M, 3)) with the point on a fine rim edge
+    (0 on the face's third vertex); empty on a target with no inner rim (a closed one).
+    """
+    empty = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+    t_loops, f_loops = _inner(target_topo.boundary_loops), _inner(fine_topo.boundary_loops)
+    if not t_loops or not f_loops:
+        return empty
+    edge_face = {}
+    for fi, tri in enumerate(np.asarray(ff)):
+        for k in range(3):
+            edge_face.setdefault(frozenset((int(tri[k]), int(tri[(k + 1) % 3]))), fi)
+    t_nb = edge_adjacency(target_topo.edges, len(target_x))
+    f_nb = edge_adjacency(fine_topo.edges, len(fine_x))
+    ids, faces, bary = [], [], []
+    for ca, cb, up, lo in RIM_GROUPS.values():
+        rows = pairs.rows((ca, cb))
+        mid = pairs.rows((up[len(up) // 2], lo[len(lo) // 2]))
+        if rows is None or mid is None:
+            continue
+        tl = _nearest_loop(lm_target[rows], t_loops, target_x)
+        fl = _nearest_loop(lm_fine[rows], f_loops, fine_x)
+        if tl is None or fl is None:
+            continue
+        rims = [_Rim(lp, x, lm[rows[0]], lm[rows[1]], lm[mid[:1]], lm[mid[1:]], nb)
+                for lp, x, lm, nb in ((tl, target_x, lm_target, t_nb), (fl, fine_x, lm_fine, f_nb))]
+        if not all(r.ok for r in rims):
+            continue
+        side, s = rims[0].params(rims[0].arc[:-1])
+        s = s.copy()
+        for sd, names in ((1, up), (-1, lo)):
+            r = pairs.rows(names)
+            if r is None:
+                continue
+            kt, kf = (np.r_[0.0, rim.s_on(lm[r], sd), 1.0] for rim, lm in zip(rims, (lm_target, lm_fine)))
+            if (np.diff(kt) > 0).all() and (np.diff(kf) > 0).all():
+                s[side == sd] = np.interp(s[side == sd], kt, kf)
+        seg, t = rims[1].at(side, s)
+        a, b = fl[seg], fl[(seg + 1) % len(fl)]
+        fi = np.array([edge_face[frozenset((int(i), int(j)))] for i, j in zip(a, b)])
+        w = np.zeros((len(tl), 3))
+        tri = np.asarray(ff)[fi]
+        w[tri == a[:, None]] += 1 - t
+        w[tri == b[:, None]] += t
+        ids.append(tl)
+        faces.append(fi)
+        bary.append(w)
+    if not ids:
+        return empty
+    return np.concatenate(ids).astype(np.int64), np.concatenate(faces).astype(np.int64), np.vstack(bary)
