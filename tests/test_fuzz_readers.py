@@ -294,6 +294,9 @@ def bad_headers():
                                         b"property float z\nelement face 1\nproperty list float int vertex_indices\n"
                                         b"end_header\n0 0 0\n3 0 0 0\n"),
         ("ply no z", ".ply", b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n1 2\n"),
+        ("ply repeated property", ".ply", b"ply\nformat binary_big_endian 1.0\nelement vertex 1\nproperty float x\n"
+                                          b"property float y\nproperty float z\nproperty float x\nend_header\n"
+                                          + b"\0" * 16),
         ("ply no vertex element", ".ply", b"ply\nformat ascii 1.0\nelement point 1\nproperty float x\nend_header\n1\n"),
         ("ply non-ascii header", ".ply", b"ply\nformat ascii 1.0\ncomment \xff\xfe\nelement vertex 0\nend_header\n"),
         ("ply face index out of range", ".ply", _ply_text(fr[0], np.array([[0, 1, 9]]))),

@@ -84,6 +84,8 @@ def _header_line(toks, fmt, elements):
         elements.append(_Element(toks[1], count))
         return fmt, elements
     if toks[0] == "property" and elements:
+        if toks[-1] in (prop[0] for prop in elements[-1].props):     # a repeated name: two columns, one key
+            raise ValueError
         if toks[1] == "list" and len(toks) == 5:
             ct, it = _TYPES[toks[2]], _TYPES[toks[3]]
             if ct[0] == "f":
