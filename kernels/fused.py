@@ -43,8 +43,8 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-__all__ = ["CAPACITIES", "FRAMES_PER_BLOCK", "LAYOUTS", "MAX_BLOCK_DIM", "SLICE", "FusedTables", "block_type", "retarget_kernel",
-           "tile_bytes"]
+__all__ = ["CAPACITIES", "FRAMES_PER_BLOCK", "LAYOUTS", "MAX_BLOCK_DIM", "SLICE", "FusedTables", "block_type",
+           "retarget_kernel", "tile_bytes"]
 
 # Vertices a tile holds; the bridge takes the smallest that fits the mesh (a kernel is compiled only
 # when first launched). 5632 covers the paper scale (5,214 vertices) at 67.6 KB per frame, so three
@@ -93,19 +93,21 @@ class FusedTables:
 
 
 @wp.func
-def _entry(idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), e: int, end: int):
-    """(index, weight) of CSR entry ``e`` of a row ending at ``end``; past the end the row's last
-    index and an exact 0 weight (adds an exact zero), so four entries can be issued at once."""
-    c = wp.min(e, end - 1)
+def _entry(idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), e: int, end: int, stride: int):
+    """(index, weight) of entry ``e`` of a row whose entries lie ``stride`` apart up to ``end`` (CSR:
+    stride 1; sliced ELL: :data:`SLICE`); past the end the row's last index and an exact 0 weight (adds
+    an exact zero), so four entries can be issued at once."""
+    c = wp.min(e, end - stride)
     return idx[c], wp.where(e < end, w[c], 0.0)
 
 
 @wp.func
-def _slice_entry(idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), base: int, e: int, width: int):
-    """(index, weight) of entry ``e`` of a sliced-ELL row starting at ``base`` (entries 32 apart);
-    past the slice's ``width`` the last entry's index and an exact 0 weight."""
-    c = base + SLICE * wp.min(e, width - 1)
-    return idx[c], wp.where(e < width, w[c], 0.0)
+def _slice_span(off: wp.array(dtype=wp.int32), level_slice: int, k: int):
+    """(first entry, end) of row ``k`` of a level whose first slice is ``level_slice`` in sliced ELL
+    (entries :data:`SLICE` apart)."""
+    s = level_slice + k // SLICE
+    first = off[s] + k % SLICE
+    return first, first + (off[s + 1] - off[s])
 
 
 def _make(fpb: int, capacities):
@@ -120,92 +122,61 @@ def _make(fpb: int, capacities):
 
     put = wp.func(put, name=f"put_f{fpb}_cpu")
 
-    def gather(buf: Any, idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), start: int, end: int,
-               acc: Block):
-        """``acc + sum_e w_e buf[idx_e]`` over entries start..end, four entries in flight."""
-        e = start
+    def gather(buf: Any, idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), first: int, end: int,
+               stride: int, acc: Block):
+        """``acc + sum_e w_e buf[idx_e]`` over a row's entries first, first + stride, .. < end, four in
+        flight."""
+        e = first
         while e < end:
-            ja, wa = _entry(idx, w, e, end)
-            jb, wb = _entry(idx, w, e + 1, end)
-            jc, wc = _entry(idx, w, e + 2, end)
-            jd, wd = _entry(idx, w, e + 3, end)
+            ja, wa = _entry(idx, w, e, end, stride)
+            jb, wb = _entry(idx, w, e + stride, end, stride)
+            jc, wc = _entry(idx, w, e + 2 * stride, end, stride)
+            jd, wd = _entry(idx, w, e + 3 * stride, end, stride)
             acc = acc + wa * buf[ja] + wb * buf[jb] + wc * buf[jc] + wd * buf[jd]
-            e = e + 4
+            e = e + 4 * stride
         return acc
 
     gather = wp.func(gather, name=f"gather_f{fpb}")
 
     def gather_mapped(buf: Any, idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
-                      maps: wp.array(dtype=wp.mat33), start: int, end: int, acc: Block):
+                      maps: wp.array(dtype=wp.mat33), first: int, end: int, stride: int, acc: Block):
         """``acc + sum_e w_e buf[idx_e] M_(idx_e)^T`` (each frame row mapped by its coefficient map)."""
-        e = start
+        e = first
         while e < end:
-            ja, wa = _entry(idx, w, e, end)
-            jb, wb = _entry(idx, w, e + 1, end)
+            ja, wa = _entry(idx, w, e, end, stride)
+            jb, wb = _entry(idx, w, e + stride, end, stride)
             acc = acc + wa * (buf[ja] * wp.transpose(maps[ja])) + wb * (buf[jb] * wp.transpose(maps[jb]))
-            e = e + 2
+            e = e + 2 * stride
         return acc
 
     gather_mapped = wp.func(gather_mapped, name=f"gather_mapped_f{fpb}")
-
-    def gather_slice(buf: Any, idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32), base: int, width: int,
-                     acc: Block):
-        """``acc + sum_e w_e buf[idx_e]`` over the ``width`` entries of a sliced-ELL row, four in flight."""
-        e = int(0)
-        while e < width:
-            ja, wa = _slice_entry(idx, w, base, e, width)
-            jb, wb = _slice_entry(idx, w, base, e + 1, width)
-            jc, wc = _slice_entry(idx, w, base, e + 2, width)
-            jd, wd = _slice_entry(idx, w, base, e + 3, width)
-            acc = acc + wa * buf[ja] + wb * buf[jb] + wc * buf[jc] + wd * buf[jd]
-            e = e + 4
-        return acc
-
-    gather_slice = wp.func(gather_slice, name=f"gather_slice_f{fpb}")
-
-    def gather_slice_mapped(buf: Any, idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
-                            maps: wp.array(dtype=wp.mat33), base: int, width: int, acc: Block):
-        """``acc + sum_e w_e buf[idx_e] M_(idx_e)^T`` over a sliced-ELL row."""
-        e = int(0)
-        while e < width:
-            ja, wa = _slice_entry(idx, w, base, e, width)
-            jb, wb = _slice_entry(idx, w, base, e + 1, width)
-            acc = acc + wa * (buf[ja] * wp.transpose(maps[ja])) + wb * (buf[jb] * wp.transpose(maps[jb]))
-            e = e + 2
-        return acc
-
-    gather_slice_mapped = wp.func(gather_slice_mapped, name=f"gather_slice_mapped_f{fpb}")
 
     # Row readers, one set per table layout: the prediction row of new vertex V_j + k, the update row of
     # old vertex i of level j (plain and mapped). CSR (the cpu form: one lane walks each row) and
     # sliced ELL (the CUDA form: a warp's 32 rows interleaved).
     def p_row_csr(buf: Any, tb: FusedTables, j: int, k: int, acc: Block):
         row = tb.sizes[j] + k - tb.sizes[0]
-        return gather(buf, tb.p_idx, tb.p_w, tb.p_ptr[row], tb.p_ptr[row + 1], acc)
+        return gather(buf, tb.p_idx, tb.p_w, tb.p_ptr[row], tb.p_ptr[row + 1], 1, acc)
 
     def u_row_csr(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
         row = tb.u_off[j] + i
-        return gather(buf, tb.u_idx, tb.u_w, tb.u_ptr[row], tb.u_ptr[row + 1], acc)
+        return gather(buf, tb.u_idx, tb.u_w, tb.u_ptr[row], tb.u_ptr[row + 1], 1, acc)
 
     def u_row_mapped_csr(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
         row = tb.u_off[j] + i
-        return gather_mapped(buf, tb.u_idx, tb.u_w, tb.maps, tb.u_ptr[row], tb.u_ptr[row + 1], acc)
+        return gather_mapped(buf, tb.u_idx, tb.u_w, tb.maps, tb.u_ptr[row], tb.u_ptr[row + 1], 1, acc)
 
     def p_row_slice(buf: Any, tb: FusedTables, j: int, k: int, acc: Block):
-        s = tb.pe_lvl[j] + k // SLICE
-        start = tb.pe_off[s]
-        return gather_slice(buf, tb.pe_idx, tb.pe_w, start + k % SLICE, (tb.pe_off[s + 1] - start) // SLICE, acc)
+        first, end = _slice_span(tb.pe_off, tb.pe_lvl[j], k)
+        return gather(buf, tb.pe_idx, tb.pe_w, first, end, SLICE, acc)
 
     def u_row_slice(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
-        s = tb.ue_lvl[j] + i // SLICE
-        start = tb.ue_off[s]
-        return gather_slice(buf, tb.ue_idx, tb.ue_w, start + i % SLICE, (tb.ue_off[s + 1] - start) // SLICE, acc)
+        first, end = _slice_span(tb.ue_off, tb.ue_lvl[j], i)
+        return gather(buf, tb.ue_idx, tb.ue_w, first, end, SLICE, acc)
 
     def u_row_mapped_slice(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
-        s = tb.ue_lvl[j] + i // SLICE
-        start = tb.ue_off[s]
-        return gather_slice_mapped(buf, tb.ue_idx, tb.ue_w, tb.maps, start + i % SLICE,
-                                   (tb.ue_off[s + 1] - start) // SLICE, acc)
+        first, end = _slice_span(tb.ue_off, tb.ue_lvl[j], i)
+        return gather_mapped(buf, tb.ue_idx, tb.ue_w, tb.maps, first, end, SLICE, acc)
 
     readers = {}
     for layout, fns in (("csr", (p_row_csr, u_row_csr, u_row_mapped_csr)),
