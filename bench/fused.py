@@ -299,23 +299,34 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
         def preview():
             # preview, one frame
             one = plan.frames(1, start=7)[0]
-            prev = [("multi", multi), (f"auto {auto.fused}", auto)]
+            # Each preview form (WarpRetargetPipeline.preview_form, set before the first preview call):
+            # "auto" takes the device's default; the others name theirs.
+            prev = [(f"auto {auto.fused}, {auto.preview_form}", auto)]
+            forms = ("multi", "split") if dev.is_cuda else ("multi",)
+            for form in forms:
+                p = plan.pipeline(device, kernel="multi")
+                p.preview_form = form
+                prev.append((f"multi-launch kernels, preview {form}", p))
             if dev.is_cuda:
-                prev.append(("multi, CSR tables", multi_csr_pipeline(plan, device)))
-            if dev.is_cuda:            # the fused preview (one block, PREVIEW_BLOCK_DIM threads) where it fits
-                for layout in ("slice", "csr"):
+                p = multi_csr_pipeline(plan, device)
+                p.preview_form = "multi"
+                prev.append(("multi-launch kernels, CSR tables, preview multi", p))
+                for layout in ("slice", "csr"):     # the fused preview (one block) where it fits
                     try:
                         p = fused_pipeline(plan, device, layout, frames_per_block=1, block_dim=256)
                     except ValueError as exc:
                         res["not_available"].append(dict(section=f"{plan.name} fused preview", reason=str(exc)))
                         break
+                    p.preview_form = "fused"
                     prev.append((f"fused {p._preview_fused}", p))
             for name, p in prev:
                 m = measure(lambda: p.preview(one), budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=3)
-                same = bool(np.array_equal(p.preview(one), p.retarget(one)))
+                got, batch = p.preview(one), p.retarget(one)
                 res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
                                            path=f"warp preview, numpy in/out, {name}", **m,
-                                           median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"], equal_to_batch=same))
+                                           median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
+                                           equal_to_batch=bool(np.array_equal(got, batch)),
+                                           max_vs_batch=float(np.abs(got - batch).max())))
                 log(f"  preview host {name}: {1e6 * m['median_s']:.1f} us")
                 if dev.is_cuda:
                     od = wp.array(one, dtype=wp.vec3, device=device)

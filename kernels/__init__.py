@@ -3,6 +3,7 @@
 :mod:`warpwave.kernels.lifting` holds the multi-launch kernels (one stage of one level per launch; one
 Warp module, so one compile per machine and device). :mod:`warpwave.kernels.fused` holds the fused
 retarget (every stage of a block of frames in one launch; one small Warp module per tile size and
-frames per block, compiled when first launched). The bridge that uploads tables and launches them is
+frames per block, compiled when first launched). :mod:`warpwave.kernels.split` holds the update stages of
+one frame with each row over several lanes (the CUDA preview). The bridge that uploads tables and launches them is
 :mod:`warpwave.warp_bridge` (public names in :mod:`warpwave.warp_backend`).
 """

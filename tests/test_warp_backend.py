@@ -164,6 +164,16 @@ def assert_close(got, ref, bound, what):
     stage_errors.check(got, ref, bound, re.sub(r" level \d+$", "", what))
 
 
+def assert_preview(got, batch_row, bound, what, device):
+    """A preview frame against the batch's: bit for bit on cpu; on CUDA within the stage's float32
+    bound, since its update rows run split over lanes there (PREVIEW_FORM "split",
+    warpwave/kernels/split.py: the same sums in another order). A second preview equals the first."""
+    if resolve_device(device).is_cpu:
+        assert np.array_equal(got, batch_row), what
+    else:
+        assert_close(got, batch_row, bound, what)
+
+
 # -------------------------------------------------------------------------------------------------
 # single kernels (one stage of one level)
 
@@ -320,7 +330,8 @@ def test_retarget_equals_oracle(tables, device, local):
     assert_close(p.retarget(S[2]), ref[2], bound, "retarget single frame")
     # preview equals the batch path, bit for bit, and buffers are reused safely across calls
     for f in (4, 0, 4):
-        assert np.array_equal(p.preview(S[f]), out[f])
+        assert_preview(p.preview(S[f]), out[f], bound, "preview", device)
+    assert np.array_equal(p.preview(S[4]), p.preview(S[4]))
     # zero displacement gives the target neutral
     assert_close(p.retarget(S0), T0, 4 * EPS32 * (np.abs(S0).max() + np.abs(T0).max()), "zero displacement")
 
@@ -381,7 +392,7 @@ def test_ict_face_real_operators(ict_tables, device):
     ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
     out = p.retarget(S)
     assert_close(out, ref, tol(S - S0, S0, T0), "ict retarget")
-    assert np.array_equal(p.preview(S[1]), out[1])
+    assert_preview(p.preview(S[1]), out[1], tol(S - S0, S0, T0), "ict preview", device)
 
 
 @pytest.mark.parametrize("details", ["global", "local"])
@@ -403,7 +414,8 @@ def test_retargeter_warp_backend_equals_scipy(device, details):
     warp_rt = Retargeter(h, src, tgt, details=details, backend="warp", device=device)
     out = warp_rt.retarget(frames)
     assert_close(out, ref, tol(frames - src, src, tgt), f"Retargeter {details}")
-    assert np.array_equal(warp_rt.preview(frames[3]), out[3])
+    assert_preview(warp_rt.preview(frames[3]), out[3], tol(frames - src, src, tgt), f"Retargeter preview {details}",
+                   device)
 
 
 @pytest.mark.parametrize("details", ["global", "local"])
@@ -420,7 +432,8 @@ def test_retargeter_warp_backend_on_the_real_face(ict, ict_remesh3, device, deta
     out = warp_rt.retarget(frames)
     assert out.shape == ref.shape and out.dtype == np.float32
     assert_close(out, ref, tol(frames - rm.vertices, rm.vertices, target), f"Retargeter real face {details}")
-    assert np.array_equal(warp_rt.preview(frames[2]), out[2])
+    assert_preview(warp_rt.preview(frames[2]), out[2], tol(frames - rm.vertices, rm.vertices, target),
+                   f"Retargeter real face preview {details}", device)
 
 
 # -------------------------------------------------------------------------------------------------
@@ -444,7 +457,8 @@ def test_warp_arrays_stay_on_device(tables, device):
     dbl = p.retarget(wp.array(S, dtype=wp.vec3d, device=device))                      # float64 -> cast
     assert dbl.dtype == wp.vec3 and np.array_equal(dbl.numpy(), ref)
     pv = p.preview(wp.array(S[2].astype(np.float32), dtype=wp.vec3, device=device))
-    assert isinstance(pv, wp.array) and np.array_equal(pv.numpy(), ref[2])
+    assert isinstance(pv, wp.array)
+    assert_preview(pv.numpy(), ref[2], tol(S - S0, S0, T0), "preview device array", device)
     # a generic DLPack producer comes back as a warp array
     got = p.retarget(DLPackProducer(vec))
     assert isinstance(got, wp.array) and np.array_equal(got.numpy(), ref)
@@ -470,7 +484,7 @@ def test_torch_tensors_zero_copy(tables, device):
     assert isinstance(out, torch.Tensor) and out.device == t.device and out.dtype == torch.float32
     assert np.array_equal(out.cpu().numpy(), ref)
     assert np.array_equal(p.retarget(t.double()).cpu().numpy(), ref)
-    assert np.array_equal(p.preview(t[1]).cpu().numpy(), ref[1])
+    assert_preview(p.preview(t[1]).cpu().numpy(), ref[1], tol(S - S0, S0, T0), "preview torch", device)
     home = p.retarget(torch.as_tensor(S))                       # a cpu tensor comes back on the cpu
     assert home.device.type == "cpu" and np.array_equal(home.numpy(), ref)
 

@@ -18,7 +18,7 @@ from warpwave.warp_bridge.launch import kernel_inputs, resolve_device
 from warpwave.warp_bridge.schedule import INPUT, WORK, Step
 
 from dlpack_producer import DLPackProducer
-from test_warp_backend import assert_close, tol
+from test_warp_backend import assert_close, assert_preview, tables, tol  # noqa: F401
 
 # -------------------------------------------------------------------------------------------------
 # the level schedule
@@ -226,4 +226,50 @@ def test_multi_launch_retarget_on_the_real_face(ict, ict_remesh3, device, detail
     out = p.retarget(frames)
     assert_close(out, ref_rt.retarget(frames), tol(frames - rm.vertices, rm.vertices, target),
                  f"retarget multi-launch real face {details}")
-    assert np.array_equal(p.preview(frames[1]), out[1])
+    assert_preview(p.preview(frames[1]), out[1], tol(frames - rm.vertices, rm.vertices, target),
+                   f"preview multi-launch real face {details}", device)
+
+
+_SPLIT_SCRIPT = r"""
+import sys
+import numpy as np
+import warp as wp
+wp.config.enable_cpu_blocks = True          # Warp's cpu device then runs block_dim lanes with barriers
+wp.config.quiet = True
+wp.init()
+from warpwave.warp_backend import WarpRetargetPipeline
+d = np.load(sys.argv[1], allow_pickle=True)
+out = {}
+for name in ("global", "local"):
+    p = WarpRetargetPipeline(list(d["N"]), list(d["A"]), d["maps"], d["S0"], d["T0"], device="cpu",
+                             details_identity_from=int(d["k_" + name]) if name == "local" else int(d["k_global"]),
+                             kernel="multi")
+    x = wp.array(d["S"][:1].astype(np.float32), dtype=wp.vec3, device="cpu")
+    y = wp.zeros_like(x)
+    p._run_steps(p._steps, x, y, p._tables, None, split=True)
+    out[name] = y.numpy()[0]
+    out[name + "_multi"] = p.retarget(d["S"][0].astype(np.float32))
+np.savez(sys.argv[2], **out)
+"""
+
+
+def test_split_update_rows_on_cpu_lanes(tables, tmp_path):
+    """The preview's split update kernel (warpwave/kernels/split.py: a row over 8 lanes, the partial
+    sums added in lane order after a tile barrier; the analysis update, the level-0 step and the
+    synthesis update) through a whole retarget of one frame, on Warp's cpu device with real lanes
+    (``enable_cpu_blocks``, in a subprocess), against the one-thread-per-row kernels: equal to float32
+    rounding (the bound of tests/test_warp_backend.py), with and without detail maps."""
+    import subprocess
+    import sys
+
+    from test_warp_backend import _pipeline_case
+
+    N, A, s = tables
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(31), local=True, frames=2)
+    np.savez(tmp_path / "case.npz", N=np.array(N, dtype=object), A=np.array(A, dtype=object), maps=maps, S0=S0,
+             T0=T0, S=S, k_local=k, k_global=s[0])
+    subprocess.run([sys.executable, "-c", _SPLIT_SCRIPT, str(tmp_path / "case.npz"), str(tmp_path / "out.npz")],
+                   check=True, timeout=600)
+    got = np.load(tmp_path / "out.npz")
+    for name in ("global", "local"):
+        assert_close(got[name], got[name + "_multi"], tol(S - S0, S0, T0), f"preview split update rows {name}")

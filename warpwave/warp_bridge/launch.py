@@ -64,3 +64,17 @@ def launch_frames(kernel: wp.Kernel, frames: int, count: int, device, record: li
                     record_cmd=record is not None)
     if record is not None:
         record.append(cmd)
+
+
+def launch_split_update(count: int, device, record: list | None = None, **named):
+    """One launch of :func:`warpwave.kernels.split.update_split` over ``count`` rows (frame 0), arguments
+    by name; ``record`` as :func:`launch_frames`."""
+    from ..kernels import split as KS
+
+    if count == 0:
+        return
+    kernel = KS.update_split
+    cmd = wp.launch_tiled(kernel, dim=[-(-count // KS.ROWS)], inputs=kernel_inputs(kernel, **named),
+                          block_dim=KS.ROWS * KS.LANES, device=device, record_cmd=record is not None)
+    if record is not None:
+        record.append(cmd)

@@ -8,7 +8,7 @@ import warp as wp
 from ..checks import check_int
 from . import schedule
 from .arrays import array_kind, frames_shape, real_array
-from .fused import (KERNEL_CHOICES, PREVIEW_BLOCK_DIM, FusedChoice, choose_fused, enqueue_fused,
+from .fused import (KERNEL_CHOICES, PREVIEW_BLOCK_DIM, PREVIEW_FORM, FusedChoice, choose_fused, enqueue_fused,
                     fused_tables)
 from .graphs import PreviewGraphs
 from .runner import DEFAULT_MAX_CHUNK_BYTES, _Runner
@@ -73,6 +73,9 @@ class WarpRetargetPipeline(_Runner):
                                        self.target_neutral, self.target_residual)
         self._steps = schedule.retarget(self._lazy)
         self._preview = PreviewGraphs(self.device, vn, self._enqueue_preview)
+        # How a preview frame runs (see _enqueue_preview); set before the first preview call (its
+        # launches are captured then).
+        self.preview_form = PREVIEW_FORM["cpu" if self.device.is_cpu else "cuda"]
         self.fused = choose_fused(self.device, vn, kernel, frames_per_block, block_dim)
         self._fused_tables = None
         if self.fused is not None:
@@ -98,12 +101,19 @@ class WarpRetargetPipeline(_Runner):
             self._enqueue_multi(src, dst, record)
 
     def _enqueue_preview(self, src, dst, record):
-        """The launches of one preview frame: the fused kernel with one frame per block (on CUDA with
-        :data:`~.fused.PREVIEW_BLOCK_DIM` threads in its one block: the whole frame's work in one CTA)."""
-        if self.fused is not None:
+        """The launches of one preview frame, by :attr:`preview_form`: ``"fused"``, the fused kernel
+        with one frame per block (on CUDA with :data:`~.fused.PREVIEW_BLOCK_DIM` threads in its one
+        block: the whole frame's work in one CTA; the multi-launch kernels where it does not fit);
+        ``"split"`` (CUDA), the multi-launch kernels with each update row over several lanes
+        (:mod:`warpwave.kernels.split`; equal to :meth:`retarget` to float32 rounding, not bit for bit);
+        ``"multi"``, the multi-launch kernels."""
+        form = self.preview_form
+        if form == "fused" and self.fused is not None:
             self._enqueue_fused(src, dst, record, 0, self._preview_fused)
+        elif form == "split" and self.device.is_cuda:
+            self._run_steps(self._steps, src, dst, self._tables, record, split=True)
         else:
-            self._enqueue(src, dst, record)
+            self._enqueue_multi(src, dst, record)
 
     def _enqueue_fused(self, src, dst, record, slot: int = 0, fz: FusedChoice | None = None):
         """One launch, one block per ``frames_per_block`` frames (:mod:`warpwave.kernels.fused`)."""
@@ -136,7 +146,9 @@ class WarpRetargetPipeline(_Runner):
         """One frame with minimal latency: preallocated buffers reused; on CUDA the whole launch
         sequence (and, for host arrays, the copies through pinned memory) is one CUDA graph captured
         on the first call and replayed (:mod:`.graphs`). Returns a new array of the input's kind; the
-        result equals ``retarget(frame)``. Host (NumPy) frames wait for the result; device frames do not."""
+        result equals ``retarget(frame)``, bit for bit on cpu and with ``preview_form`` "fused" or
+        "multi", to float32 rounding with "split" (the CUDA default). Host (NumPy) frames wait for the
+        result; device frames do not."""
         v = self.num_vertices()
         kind = array_kind(frame)
         if kind != "numpy":

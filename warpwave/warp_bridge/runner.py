@@ -7,11 +7,13 @@ import warp as wp
 from ..checks import check_int
 from ..kernels import lifting as K
 from .adapters import Adapters
-from .launch import available_cores, launch_frames, resolve_device
+from .launch import available_cores, launch_frames, launch_split_update, resolve_device
 from .schedule import INPUT
 from .tables import LevelTables, operators, retarget_tables
 
 DEFAULT_MAX_CHUNK_BYTES = 256 << 20
+# The update stages' modes in warpwave.kernels.split.update_split.
+SPLIT_MODES = {"analysis_update": 0, "analysis_update_map_synthesis": 1, "synthesis_update": 2}
 
 
 class _Runner:
@@ -55,8 +57,10 @@ class _Runner:
         """Run ``enqueue`` over all frames of ``x`` in its own kind (:class:`~.adapters.Adapters`)."""
         return self._arrays.apply(x, v_in, v_out, name, enqueue, out)
 
-    def _run_steps(self, steps, src, dst, rt: K.RetargetTables, record):
-        """Launch a level schedule (:mod:`.schedule`) on frames ``src`` (c, V_n) -> ``dst`` (c, V_n)."""
+    def _run_steps(self, steps, src, dst, rt: K.RetargetTables, record, split: bool = False):
+        """Launch a level schedule (:mod:`.schedule`) on frames ``src`` (c, V_n) -> ``dst`` (c, V_n).
+        ``split``: one frame on CUDA, the update stages with each row over several lanes
+        (:mod:`warpwave.kernels.split`; equal to the plain kernels to float32 rounding)."""
         f = src.shape[0]
         for st in steps:
             lv = self.levels[st.level]
@@ -64,7 +68,11 @@ class _Runner:
             coef = src if st.coefficients == INPUT else dst
             count = lv.n_new if st.over_new_vertices else lv.v_old
             kernel = getattr(K, st.kernel)
-            if st.kernel in ("analysis_predict", "analysis_update"):
+            if split and st.kernel in SPLIT_MODES:
+                launch_split_update(count, self.device, record, src=source, coef=dst if st.kernel != "synthesis_update"
+                                    else coef, dst=dst, lv=lv.table, rt=rt, mode=SPLIT_MODES[st.kernel],
+                                    has_neutral=int(st.neutral), add_target=int(st.target))
+            elif st.kernel in ("analysis_predict", "analysis_update"):
                 self._launch(kernel, f, count, record, src=source, dst=dst, lv=lv.table, rt=rt,
                              has_neutral=int(st.neutral))
             elif st.kernel == "analysis_update_map_synthesis":
