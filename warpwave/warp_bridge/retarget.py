@@ -37,7 +37,9 @@ class WarpRetargetPipeline(_Runner):
         multi-launch).
     frames_per_block, block_dim : the fused kernel's frames per block (1, 2, 3, 4 or 8) and threads
         per block (CUDA); default: 8 frames, one lane on cpu; 3 frames, 512 threads on CUDA. A preview
-        frame on CUDA runs in one block of :data:`~.fused.PREVIEW_BLOCK_DIM` threads.
+        frame (:attr:`preview_form`: "split" by default on CUDA, "fused" on cpu) runs the multi-launch
+        kernels with split update rows, or the fused kernel (on CUDA one block of
+        :data:`~.fused.PREVIEW_BLOCK_DIM` threads).
     """
 
     def __init__(self, prediction, update, coefficient_maps, source_neutral, target_neutral, device=None,
