@@ -361,6 +361,27 @@ def test_both_table_layouts_on_cpu(tables, monkeypatch, local):
         assert all(np.array_equal(a, b) for a, b in zip(got[rows], got[0]))
 
 
+def test_preview_forms(tables, device):
+    """Every preview form agrees with the batch to float32 rounding, and bit for bit where it runs the
+    batch's kernels (the fused form with the fused batch, the multi-launch form with the multi-launch
+    batch); a form set after a preview takes effect on the next one; an unknown form is a ValueError
+    naming the choices."""
+    N, A, s = tables
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(14), local=True, frames=3)
+    p = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k)
+    out = p.retarget(S)
+    same = "fused" if p.fused is not None else "multi"
+    assert p.preview_form == ("fused" if p.device.is_cpu else "split")
+    for form in ("multi", "fused", "split"):
+        p.preview_form = form
+        got = p.preview(S[1])
+        assert_close(got, out[1], tol(S - S0, S0, T0), f"preview {form}")
+        if form == same:
+            assert np.array_equal(got, out[1]), form
+    with pytest.raises(ValueError, match="preview_form must be one of"):
+        p.preview_form = "Split"
+
+
 def test_base_maps_only_means_identity_details(tables, device):
     N, A, s = tables
     S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(9), local=False, frames=3)

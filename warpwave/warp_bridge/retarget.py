@@ -75,9 +75,7 @@ class WarpRetargetPipeline(_Runner):
                                        self.target_neutral, self.target_residual)
         self._steps = schedule.retarget(self._lazy)
         self._preview = PreviewGraphs(self.device, vn, self._enqueue_preview)
-        # How a preview frame runs (see _enqueue_preview); set before the first preview call (its
-        # launches are captured then).
-        self.preview_form = PREVIEW_FORM["cpu" if self.device.is_cpu else "cuda"]
+        self._preview_form = PREVIEW_FORM["cpu" if self.device.is_cpu else "cuda"]
         self.fused = choose_fused(self.device, vn, kernel, frames_per_block, block_dim)
         self._fused_tables = None
         if self.fused is not None:
@@ -101,6 +99,22 @@ class WarpRetargetPipeline(_Runner):
             self._enqueue_fused(src, dst, record, slot)
         else:
             self._enqueue_multi(src, dst, record)
+
+    PREVIEW_FORMS = ("fused", "split", "multi")
+
+    @property
+    def preview_form(self) -> str:
+        """How a preview frame runs (:meth:`_enqueue_preview`): "fused", "split" (CUDA) or "multi";
+        default :data:`~.fused.PREVIEW_FORM` of the device's kind. Setting it drops the captured
+        preview graphs, so the next preview runs the new form."""
+        return self._preview_form
+
+    @preview_form.setter
+    def preview_form(self, form: str):
+        if form not in self.PREVIEW_FORMS:
+            raise ValueError(f"preview_form must be one of {self.PREVIEW_FORMS}, got {form!r}")
+        self._preview_form = form
+        self._preview = PreviewGraphs(self.device, self.num_vertices(), self._enqueue_preview)
 
     def _enqueue_preview(self, src, dst, record):
         """The launches of one preview frame, by :attr:`preview_form`: ``"fused"``, the fused kernel
@@ -148,9 +162,10 @@ class WarpRetargetPipeline(_Runner):
         """One frame with minimal latency: preallocated buffers reused; on CUDA the whole launch
         sequence (and, for host arrays, the copies through pinned memory) is one CUDA graph captured
         on the first call and replayed (:mod:`.graphs`). Returns a new array of the input's kind; the
-        result equals ``retarget(frame)``, bit for bit on cpu and with ``preview_form`` "fused" or
-        "multi", to float32 rounding with "split" (the CUDA default). Host (NumPy) frames wait for the
-        result; device frames do not."""
+        result equals ``retarget(frame)`` to float32 rounding, and bit for bit where ``preview_form``
+        runs the batch's kernels (the default on cpu: "fused" with the fused batch; "split", the CUDA
+        default, sums its update rows in another order). Host (NumPy) frames wait for the result;
+        device frames do not."""
         v = self.num_vertices()
         kind = array_kind(frame)
         if kind != "numpy":
