@@ -284,6 +284,16 @@ class MeshTopology:
             loops.append(np.asarray(loop, dtype=np.int32))
         return loops
 
+    @cached_property
+    def inner_loops(self) -> list[np.ndarray]:
+        """The boundary loops but the one with the most vertices (an open face's outer rim): its holes
+        (eyes, mouth), in :attr:`boundary_loops`' order; empty with fewer than two loops."""
+        loops = self.boundary_loops
+        if len(loops) < 2:
+            return []
+        outer = int(np.argmax([len(lp) for lp in loops]))
+        return [lp for k, lp in enumerate(loops) if k != outer]
+
     def find_edges(self, a, b) -> np.ndarray:
         """Edge ids of the vertex pairs ``(a[i], b[i])`` (any order); -1 where no such edge exists."""
         a = np.asarray(a, dtype=np.int64)

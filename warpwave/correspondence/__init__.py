@@ -231,12 +231,10 @@ def _near_inner_holes(topo, rings: int) -> np.ndarray:
     loop, the outer rim)."""
     from scipy.sparse.csgraph import dijkstra
 
-    loops = topo.boundary_loops
     n = topo.num_vertices
-    if len(loops) < 2:
+    if not topo.inner_loops:
         return np.zeros(n, dtype=bool)
-    outer = int(np.argmax([len(lp) for lp in loops]))
-    inner = np.concatenate([lp for k, lp in enumerate(loops) if k != outer])
+    inner = np.concatenate(topo.inner_loops)
     hops = dijkstra(edge_adjacency(topo.edges, n), indices=inner, min_only=True, unweighted=True, limit=rings + 0.5)
     return np.isfinite(hops)
 
@@ -244,13 +242,9 @@ def _near_inner_holes(topo, rings: int) -> np.ndarray:
 def _inner_rim_vertices(h) -> np.ndarray:
     """(Vn,) bool: finest-level vertices on an inner boundary loop (a hole: eyes, mouth), not the rim."""
     topo = h.topology(h.levels)
-    loops = topo.boundary_loops
     out = np.zeros(topo.num_vertices, dtype=bool)
-    if len(loops) > 1:
-        outer = int(np.argmax([len(lp) for lp in loops]))
-        for k, lp in enumerate(loops):
-            if k != outer:
-                out[lp] = True
+    for lp in topo.inner_loops:
+        out[lp] = True
     return out
 
 

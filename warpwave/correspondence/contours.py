@@ -107,11 +107,17 @@ def _arc(x: np.ndarray) -> np.ndarray:
     return np.r_[0.0, np.cumsum(np.linalg.norm(np.roll(x, -1, axis=0) - x, axis=1))]
 
 
+def _segments(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per point p (K, 3) and segment of the closed polyline x (n, 3): the closest point's parameter t
+    (K, n) on the segment and its distance (K, n)."""
+    ab = np.roll(x, -1, axis=0) - x
+    t = np.clip(np.einsum("kmd,md->km", p[:, None] - x[None], ab) / np.maximum((ab * ab).sum(axis=1), 1e-300), 0, 1)
+    return t, np.linalg.norm(x[None] + t[..., None] * ab[None] - p[:, None], axis=2)
+
+
 def _project_on_loop(p: np.ndarray, x: np.ndarray, arc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Arc-length parameter (K,) and distance (K,) of each point p (K, 3) on the closed polyline x."""
-    a, ab = x, np.roll(x, -1, axis=0) - x
-    t = np.clip(np.einsum("kmd,md->km", p[:, None] - a[None], ab) / np.maximum((ab * ab).sum(axis=1), 1e-300), 0, 1)
-    d = np.linalg.norm(a[None] + t[..., None] * ab[None] - p[:, None], axis=2)
+    t, d = _segments(p, x)
     seg = d.argmin(axis=1)
     k = np.arange(len(p))
     return arc[seg] + t[k, seg] * (arc[seg + 1] - arc[seg]), d[k, seg]

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..mesh import edge_adjacency
+from .contours import _arc, _segments
 
 __all__ = ["RIM_GROUPS", "rim_points_on_fine"]
 
@@ -35,17 +36,6 @@ RIM_GROUPS = {
 }
 # A loop is a group's rim when both corner landmarks lie within this fraction of their distance of it.
 RIM_REACH = 0.5
-
-
-def _arc(x):
-    return np.r_[0.0, np.cumsum(np.linalg.norm(np.roll(x, -1, axis=0) - x, axis=1))]
-
-
-def _segments(p, x):
-    """Per point p (K, 3) and segment of the closed polyline x (n, 3): parameter t (K, n), distance (K, n)."""
-    ab = np.roll(x, -1, axis=0) - x
-    t = np.clip(np.einsum("kmd,md->km", p[:, None] - x[None], ab) / np.maximum((ab * ab).sum(axis=1), 1e-300), 0, 1)
-    return t, np.linalg.norm(x[None] + t[..., None] * ab[None] - p[:, None], axis=2)
 
 
 def _nearest_loop(corners, loops, x):
@@ -106,12 +96,15 @@ class _Rim:
         return seg, (u - self.arc[seg]) / np.maximum(self.arc[seg + 1] - self.arc[seg], 1e-300)
 
 
-def _inner(loops):
-    loops = [np.asarray(lp) for lp in loops]
-    if len(loops) < 2:
-        return []
-    outer = int(np.argmax([len(lp) for lp in loops]))
-    return [lp for k, lp in enumerate(loops) if k != outer]
+def _edge_faces(ff: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(M,) a face of ``ff`` (Ff, 3) holding each edge (a_m, b_m) (every edge asked for is one)."""
+    ff = np.asarray(ff, dtype=np.int64)
+    n = int(ff.max()) + 1
+    e0, e1 = ff, np.roll(ff, -1, axis=1)
+    keys = (np.minimum(e0, e1) * n + np.maximum(e0, e1)).ravel()       # face f's edges at 3 f .. 3 f + 2
+    order = np.argsort(keys, kind="stable")
+    want = np.minimum(a, b).astype(np.int64) * n + np.maximum(a, b)
+    return order[np.searchsorted(keys[order], want)] // 3
 
 
 def rim_points_on_fine(pairs, target_topo, target_x, lm_target, fine_topo, fine_x, lm_fine, ff):
@@ -124,13 +117,9 @@ def rim_points_on_fine(pairs, target_topo, target_x, lm_target, fine_topo, fine_
     (0 on the face's third vertex); empty on a target with no inner rim (a closed one).
     """
     empty = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, 3))
-    t_loops, f_loops = _inner(target_topo.boundary_loops), _inner(fine_topo.boundary_loops)
+    t_loops, f_loops = target_topo.inner_loops, fine_topo.inner_loops
     if not t_loops or not f_loops:
         return empty
-    edge_face = {}
-    for fi, tri in enumerate(np.asarray(ff)):
-        for k in range(3):
-            edge_face.setdefault(frozenset((int(tri[k]), int(tri[(k + 1) % 3]))), fi)
     t_nb = edge_adjacency(target_topo.edges, len(target_x))
     f_nb = edge_adjacency(fine_topo.edges, len(fine_x))
     ids, faces, bary = [], [], []
@@ -158,7 +147,7 @@ def rim_points_on_fine(pairs, target_topo, target_x, lm_target, fine_topo, fine_
                 s[side == sd] = np.interp(s[side == sd], kt, kf)
         seg, t = rims[1].at(side, s)
         a, b = fl[seg], fl[(seg + 1) % len(fl)]
-        fi = np.array([edge_face[frozenset((int(i), int(j)))] for i, j in zip(a, b)])
+        fi = _edge_faces(ff, a, b)
         w = np.zeros((len(tl), 3))
         tri = np.asarray(ff)[fi]
         w[tri == a[:, None]] += 1 - t

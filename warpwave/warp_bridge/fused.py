@@ -70,10 +70,6 @@ KERNEL_CHOICES = ("auto", "fused", "multi")
 # (paper scale, F = 100k: 40.7 ms, 10.5% of the copy floor, against 63.2 ms for the multi-launch kernels
 # and 59.2 ms for the CSR tables at 3 x 256; bench/results/cuda-h100-2026-12-21-sliced.json).
 FUSED_DEFAULTS = {"cpu": (8, 1, "csr"), "cuda": (3, 512, "slice")}
-# How a preview frame runs per device kind (WarpRetargetPipeline.preview_form): "fused" (one frame per
-# block; on CUDA one block), "split" (CUDA: the multi-launch kernels with the update rows over several
-# lanes) or "multi".
-PREVIEW_FORM = {"cpu": "fused", "cuda": "split"}
 # Threads of the one block that runs a preview frame on CUDA.
 PREVIEW_BLOCK_DIM = 1024
 

@@ -8,11 +8,16 @@ import warp as wp
 from ..checks import check_int
 from . import schedule
 from .arrays import array_kind, frames_shape, real_array
-from .fused import (KERNEL_CHOICES, PREVIEW_BLOCK_DIM, PREVIEW_FORM, FusedChoice, choose_fused, enqueue_fused,
+from .fused import (KERNEL_CHOICES, PREVIEW_BLOCK_DIM, FusedChoice, choose_fused, enqueue_fused,
                     fused_tables)
 from .graphs import PreviewGraphs
 from .runner import DEFAULT_MAX_CHUNK_BYTES, _Runner
 from .tables import retarget_tables, vec3_table
+
+# How a preview frame runs per device kind (WarpRetargetPipeline.preview_form): "fused" (one frame per
+# block; on CUDA one block), "split" (CUDA: the multi-launch kernels with the update rows over several
+# lanes, measured 83.7 against 108 us host to host on an H200 at paper scale) or "multi".
+PREVIEW_FORM = {"cpu": "fused", "cuda": "split"}
 
 
 class WarpRetargetPipeline(_Runner):
@@ -105,7 +110,7 @@ class WarpRetargetPipeline(_Runner):
     @property
     def preview_form(self) -> str:
         """How a preview frame runs (:meth:`_enqueue_preview`): "fused", "split" (CUDA) or "multi";
-        default :data:`~.fused.PREVIEW_FORM` of the device's kind. Setting it drops the captured
+        default :data:`PREVIEW_FORM` of the device's kind. Setting it drops the captured
         preview graphs, so the next preview runs the new form."""
         return self._preview_form
 
