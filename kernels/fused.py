@@ -3,7 +3,7 @@
 One thread block (CTA) takes ``FPB`` consecutive frames (1, 2, 3, 4 or 8) and runs every stage of
 ``T = T0 + synthesize(M . analyze(S - S0))`` on them without leaving the block: it loads the source
 frames minus the source neutral into a shared-memory tile, runs the 2n analysis and 2n synthesis
-lifting stages there with a block barrier after each round of writes, and stores the tile plus the
+lifting stages there with a block barrier after each stage, and stores the tile plus the
 target neutral once. DRAM then sees each source frame read once and each target frame written once
 (the floor's 24 B per vertex-frame); the tables are read from L2, once per block of ``FPB`` frames.
 
@@ -15,8 +15,9 @@ vertices (a compile-time constant, :data:`CAPACITIES`); the bridge picks the sma
 Why it is safe in place. A stage writes one vertex set and reads a disjoint one (prediction: new
 vertices of level j from old ones; update: old vertices from new ones; the level-0 step and the
 synthesis prediction read and write their own vertex in one thread), so the rounds of a stage need
-no barrier between reading and writing; :func:`warp.tile_scatter_masked` ends with the block barrier
-that orders one stage's writes before the next stage's reads.
+no barrier between reading and writing; one block barrier (:func:`block_sync`) after the stage orders
+its writes before the next stage's reads (its writes go into the tile by a native snippet: Warp's
+:func:`warp.tile_scatter_masked` would add a barrier per round).
 
 Tables (:class:`FusedTables`, one struct, all levels concatenated, global vertex indices):
 
@@ -110,6 +111,28 @@ def _slice_span(off: wp.array(dtype=wp.int32), level_slice: int, k: int):
     return first, first + (off[s + 1] - off[s])
 
 
+# Warp's one per-thread write into a shared tile, tile_scatter_masked, ends with a block barrier, so a
+# stage of r rounds would wait r times (42 barriers per block at paper scale and 512 threads, where the
+# stages need 12); the write itself, without the barrier, and one barrier per stage instead. Measured
+# against the barrier per round, alternating builds (tools/probe_fused_batch.py, paper scale, 100k
+# frames): H100 3 x 512 36.8 against 40.7 ms, 2 x 512 38.8 against 42.8; H200 36.2 against 40.0 and
+# 36.0 against 39.2.
+_TILE_PUT = "if (ok) { buf.data(wp::tile_coord(i)) = x; }"
+
+
+@wp.func_native("WP_TILE_SYNC();")
+def block_sync():
+    """The block barrier that ends a stage: Warp's own (``__syncthreads`` on CUDA; on cpu the lanes'
+    barrier where ``enable_cpu_blocks`` gives a block real lanes, else nothing)."""
+    ...
+
+
+@wp.func
+def _no_sync():
+    """The cpu form's stage end: a block is one lane, nothing to wait for."""
+    pass
+
+
 def _make(fpb: int, capacities):
     """The cpu kernel (scratch array) and one CUDA kernel per tile capacity, for ``fpb`` frames per block."""
     nf = wp.constant(fpb)
@@ -183,9 +206,9 @@ def _make(fpb: int, capacities):
                         ("slice", (p_row_slice, u_row_slice, u_row_mapped_slice))):
         readers[layout] = tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}") for fn in fns)
 
-    def make_body(put, suffix: str, layout: str):
-        """The stages of one block, written once, with the vertex writer ``put`` of one buffer kind and
-        the row readers of one table ``layout``."""
+    def make_body(put, sync, suffix: str, layout: str):
+        """The stages of one block, written once, with the vertex writer ``put`` of one buffer kind,
+        the block barrier ``sync`` that ends each stage and the row readers of one table ``layout``."""
         p_row, u_row, u_row_mapped = readers[layout]
 
         def run_block(buf: Any, src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), tb: FusedTables,
@@ -208,6 +231,7 @@ def _make(fpb: int, capacities):
                     for q in range(nf):
                         x[q] = src[f0 + wp.min(q, real - 1), i] - n
                 put(buf, i, x, ok)
+            sync()
 
             # analysis, finest to coarsest
             for jj in range(tb.num_levels):
@@ -222,6 +246,7 @@ def _make(fpb: int, capacities):
                     if ok:
                         d = buf[vj + k] - p_row(buf, tb, j, k, Block())
                     put(buf, vj + k, d, ok)
+                sync()
                 if j > 0 and tb.u_nnz[j] > 0:
                     rounds = (vj + bd - 1) // bd
                     for r in range(rounds):
@@ -231,6 +256,7 @@ def _make(fpb: int, capacities):
                         if ok:
                             c = u_row(buf, tb, j, i, buf[i])
                         put(buf, i, c, ok)
+                    sync()
 
             # level 0: analysis update, coarse map, synthesis update in one thread per base vertex
             rounds = (v0 + bd - 1) // bd
@@ -249,6 +275,7 @@ def _make(fpb: int, capacities):
                             back = u_row(buf, tb, 0, i, back)
                     c = c * wp.transpose(tb.maps[i]) - back
                 put(buf, i, c, ok)
+            sync()
 
             # synthesis, coarsest to finest (the details are mapped where they are read)
             for j in range(tb.num_levels):
@@ -266,6 +293,7 @@ def _make(fpb: int, capacities):
                             else:
                                 c = buf[i] - u_row(buf, tb, j, i, Block())
                         put(buf, i, c, ok)
+                    sync()
                 rounds = (nj + bd - 1) // bd
                 for r in range(rounds):
                     k = r * bd + lane
@@ -278,6 +306,7 @@ def _make(fpb: int, capacities):
                             x = x * wp.transpose(tb.maps[i])
                         x = p_row(buf, tb, j, k, x)
                     put(buf, vj + k, x, ok)
+                sync()
 
             # store T0 + E for the block's real frames
             rounds = (vn + bd - 1) // bd
@@ -292,7 +321,7 @@ def _make(fpb: int, capacities):
 
         return wp.func(run_block, name=f"run_block_f{fpb}_{suffix}")
 
-    run_block = make_body(put, "cpu", "csr")
+    run_block = make_body(put, _no_sync, "cpu", "csr")
 
     def retarget_cpu(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), tb: FusedTables,
                      scratch: wp.array2d(dtype=Block), slot: int):
@@ -305,16 +334,18 @@ def _make(fpb: int, capacities):
         tile_put = _tile_put(capacity, fpb, Block)
         for layout in LAYOUTS:
             kernels[capacity, layout] = _make_tiled(capacity, fpb, Block, layout,
-                                                    make_body(tile_put, f"c{capacity}_{layout}", layout))
+                                                    make_body(tile_put, block_sync, f"c{capacity}_{layout}", layout))
     return kernels
 
 
 def _tile_put(capacity: int, fpb: int, Block):
     def put(buf: wp.tile(dtype=Block, shape=(capacity,)), i: int, x: Block, ok: bool):
-        """Write one vertex of the block; every thread calls it, and it ends with the block barrier."""
-        wp.tile_scatter_masked(buf, i, x, ok)
+        """Write one vertex of the block into its shared tile, with no barrier: the rounds of a stage
+        write disjoint vertices and read none of them, so one :func:`block_sync` ends the stage."""
+        ...
 
-    return wp.func(put, name=f"put_f{fpb}_c{capacity}")
+    put.__qualname__ = f"put_f{fpb}_c{capacity}"
+    return wp.func_native(_TILE_PUT)(put)
 
 
 def _make_tiled(capacity: int, fpb: int, Block, layout: str, run_block):

@@ -149,7 +149,7 @@ np.savez(sys.argv[2], **out)
 
 
 def test_tiled_kernel_with_real_lanes_on_cpu(tables, tmp_path):  # noqa: F811
-    """The CUDA form (shared tile, tile_scatter_masked barriers, rounds of writes and a partial last
+    """The CUDA form (shared tile, a barrier per stage, rounds of writes and a partial last
     frame block; both table layouts) on Warp's cpu device with ``enable_cpu_blocks`` (real lanes and
     barriers), in a subprocess so that the setting does not change this process's kernels."""
     import subprocess

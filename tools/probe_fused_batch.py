@@ -1,0 +1,53 @@
+"""The fused kernel's device-resident batch at a few block shapes (an A/B of two builds of the kernel:
+run it on each build in turn, alternating).
+
+Prints one JSON line per shape: median ms (bench.timing.measure), fraction of the copy floor (24 B per
+vertex-frame at the measured device copy bandwidth) and the worst error against the float64 reference.
+Usage: python tools/probe_fused_batch.py PLANS_DIR [--frames 100000] [--shapes 3x512 2x512]
+"""
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import warp as wp  # noqa: E402
+
+from bench.fused import Plan, copy_bandwidth, fused_pipeline  # noqa: E402
+from bench.timing import measure  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("plans", type=Path)
+    ap.add_argument("--frames", type=int, default=100000)
+    ap.add_argument("--shapes", nargs="+", default=["3x512", "2x512", "1x512"])
+    a = ap.parse_args(argv)
+    wp.init()
+    dev = wp.get_device("cuda:0")
+    plan = Plan(a.plans / "plan-paper.npz")
+    bw = copy_bandwidth(dev)
+    base = plan.frames(10000)
+    x = wp.empty((a.frames, plan.vertices), dtype=wp.vec3, device=dev)
+    for s in range(0, a.frames, len(base)):
+        e = min(a.frames, s + len(base))
+        wp.copy(x[s:e], wp.array(base[:e - s], dtype=wp.vec3, device=dev))
+    y = wp.empty_like(x)
+    few = plan.frames(16)
+    ref = plan.reference(few)
+    for shape in a.shapes:
+        fpb, bd = (int(v) for v in shape.split("x"))
+        p = fused_pipeline(plan, dev, "slice", fpb, bd)
+        err = float(abs(p.retarget(few) - ref).max())
+        m = measure(lambda: p._enqueue(x, y, None), sync=lambda: wp.synchronize_device(dev), budget_s=1.0,
+                    min_repeats=5, max_repeats=30)
+        floor_s = a.frames * plan.vertices * 24 / bw
+        print(json.dumps(dict(build=os.environ.get("BUILD", ""), shape=shape, frames=a.frames,
+                              ms=1e3 * m["median_s"], min_ms=1e3 * m["min_s"], fraction_of_floor=floor_s / m["median_s"],
+                              max_err=err, gpu=dev.name, copy_bandwidth_Bps=bw)))
+
+
+if __name__ == "__main__":
+    main()
