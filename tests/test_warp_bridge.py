@@ -207,7 +207,145 @@ def test_torch_adapter(adapters):
 
 
 # -------------------------------------------------------------------------------------------------
-# the multi-launch retarget at face scale
+# host copies on CUDA: overlapped or one after the other, the same result
+
+
+def test_staging_copies_split_and_overlap(monkeypatch):
+    """NumpyCuda's staging copies (runnable anywhere: plain NumPy on its pool): a copy cut into row
+    ranges over the copy threads, two copies started at once, each waited for on its own, float64 cast
+    to float32 as np.copyto does; small copies run inline (no pool)."""
+    from warpwave.warp_bridge import pinned
+    from warpwave.warp_bridge.pinned import NumpyCuda
+
+    monkeypatch.setattr(pinned, "available_cores", lambda: 16)      # the thread counts below, on any host
+    h = NumpyCuda(resolve_device("cpu"), cpu_threads=1, max_chunk_bytes=1 << 20)
+    h.copy_threads, h.split_copy_bytes, h.overlap_min_bytes = 3, 0, 0
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(size=(7, V, 3)), rng.normal(size=(5, V, 3)).astype(np.float32)
+    assert [d.shape[0] for d, _ in h.copy_pieces(np.empty((7, V, 3), np.float32), a)] == [2, 3, 2]
+    da, db = np.zeros((7, V, 3), np.float32), np.zeros((5, V, 3), np.float32)
+    waits = h.start_copies([(da, a), None, (db, b)])
+    assert len(waits) == 3 and h._pool is not None
+    for w in waits:
+        w()
+    assert np.array_equal(da, a.astype(np.float32)) and np.array_equal(db, b)
+    h.copy_threads = 5                          # a larger thread count makes the pool again, larger
+    h.host_copy(da, b[:1].repeat(7, axis=0))
+    assert h._pool_size == 5 and np.array_equal(da, np.repeat(b[:1], 7, axis=0))
+    h2 = NumpyCuda(resolve_device("cpu"), cpu_threads=1, max_chunk_bytes=1 << 20)   # defaults: tiny, inline
+    for w in h2.start_copies([(da, a), (db, b)]):
+        w()
+    assert h2._pool is None and np.array_equal(da, a.astype(np.float32))
+
+
+def _host_cases(device):
+    """(name, run(adapters) -> result) of NumPy / pinned host data through the adapter, 7 frames."""
+    x64 = _frames()
+    x32 = x64.astype(np.float32)
+    pinned = resolve_device(device).is_cuda
+
+    def staged(ad):
+        return ad.apply(x64, V, V, "X", _copy)
+
+    def out_eq(ad):
+        out = np.zeros_like(x32)
+        return ad.apply(x32, V, V, "X", _copy, out=out)
+
+    def in_place(ad):                           # out is the input: each chunk's rows read before written
+        y = x32.copy()
+        return ad.apply(y, V, V, "X", _copy, out=y)
+
+    def shifted(ad):                            # out 5 frames on in the same memory: later input rows are
+        buf = np.concatenate([x32, x32[:5]])    # overwritten before they are read, in the serial order
+        ad.apply(buf[:7], V, V, "X", _copy, out=buf[5:])
+        return buf
+
+    def pinned_out(ad):
+        out = wp.zeros((7, V), dtype=wp.vec3, device="cpu", pinned=pinned)
+        return ad.apply(x64, V, V, "X", _copy, out=out).numpy()
+
+    def pinned_in(ad):
+        src = wp.array(x32, dtype=wp.vec3, device="cpu", pinned=pinned)
+        return ad.apply(src, V, V, "X", _copy, out=np.zeros_like(x32))
+
+    cases = [("staged", staged), ("out=", out_eq), ("in place", in_place), ("pinned out", pinned_out),
+             ("pinned in", pinned_in)]
+    if pinned:      # (cpu: frame ranges run on threads at once, so overlapping in and out has no one order)
+        cases.append(("shifted", shifted))
+    return cases, x32
+
+
+def test_overlapped_host_copies_equal_serial(adapters, device):
+    """CUDA: NumpyCuda.overlap_host_copies (a chunk's results out of pinned memory copied at once with a
+    later chunk's input in) gives the serial path's result bit for bit, with the copies forced onto the
+    pool in several row ranges each (3-frame chunks, two buffer sets, a last partial chunk), for NumPy
+    in / out (new, out=, in place, out= overlapping the input) and pinned in or out. cpu: the cpu
+    adapter has no staging; the same cases (but the overlapping one) agree there too."""
+    host = adapters.host
+    host.copy_threads, host.split_copy_bytes, host.overlap_min_bytes = 4, 0, 0
+    cases, x32 = _host_cases(device)
+    for name, run in cases:
+        got = {}
+        for overlap in (False, True):
+            host.overlap_host_copies = overlap
+            got[overlap] = run(adapters)
+        assert np.array_equal(got[True], got[False]), name
+        if name != "shifted":
+            assert np.array_equal(got[True], x32), name
+
+
+@pytest.fixture(params=["lazy", "eager"])
+def fake_cuda(request, monkeypatch):
+    """pinned.py and graphs.py on a stand-in for CUDA (tests/fake_cuda.py): the ordering of their
+    copies, events and graphs runs here, without a GPU."""
+    from fake_cuda import FakeCuda
+    from warpwave.warp_bridge import graphs, pinned
+
+    fake = FakeCuda(request.param)
+    for mod in (pinned, graphs):
+        monkeypatch.setattr(mod, "wp", fake.wp)
+    monkeypatch.setattr(pinned, "np", fake.np)
+    return fake
+
+
+def _twice_plus_one(fake):
+    """The stand-in's 'kernels': dst = 2 src + 1 (float32), as deferred device work."""
+    def enqueue(src, dst, record):
+        def run():
+            dst.numpy()[...] = 2.0 * src.numpy() + 1.0
+        fake.enqueue(run)
+    return enqueue
+
+
+@pytest.mark.parametrize("frames", [1, 2, 3, 7, 10])
+def test_staged_chunks_keep_their_order_on_a_stand_in_device(fake_cuda, frames):
+    """NumpyCuda.run (3-frame chunks, two buffer sets) with the copies forced onto the pool in row
+    ranges, overlapped and serial, on the stand-in device with deferred (lazy) and immediate (eager)
+    device work: every frame comes out right, in place too, and an out= overlapping the input gives
+    the serial result. A wait left out (a pinned buffer reused before its DMA, a result read before
+    its DMA) fails here."""
+    from warpwave.warp_bridge.pinned import NumpyCuda
+
+    x = np.random.default_rng(frames).normal(size=(frames, V, 3))
+    want = 2.0 * x.astype(np.float32) + 1.0
+    enqueue = _twice_plus_one(fake_cuda)
+
+    def run(overlap, src, out):
+        h = NumpyCuda(fake_cuda.device, cpu_threads=4, max_chunk_bytes=3 * 12 * V)
+        h.overlap_host_copies, h.copy_threads, h.split_copy_bytes, h.overlap_min_bytes = overlap, 4, 0, 0
+        h.run(src, out, V, V, enqueue)
+        fake_cuda.finish(*h.streams())
+        return out
+
+    shifted = {}
+    for overlap in (False, True):
+        assert np.array_equal(run(overlap, x, np.zeros((frames, V, 3), np.float32)), want), overlap
+        y = x.astype(np.float32)
+        assert np.array_equal(run(overlap, y, y), want), overlap
+        buf = np.concatenate([x, np.repeat(x[:1], 5, axis=0)]).astype(np.float32)
+        run(overlap, buf[:frames], buf[5:5 + frames])
+        shifted[overlap] = buf
+    assert np.array_equal(shifted[True], shifted[False])
 
 
 @pytest.mark.parametrize("details,lifting", [("local", "lounsbery"), ("global", "lazy")])

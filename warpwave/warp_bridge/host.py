@@ -24,7 +24,7 @@ class HostArrays:
 
     def __init__(self, device, cpu_threads: int, max_chunk_bytes: int):
         self.device, self.cpu_threads, self.max_chunk_bytes = device, cpu_threads, max_chunk_bytes
-        self._pool = None
+        self._pool, self._pool_size = None, 0
 
     def apply(self, x, v_in: int, v_out: int, name: str, enqueue, out=None):
         """``x`` (V_in, 3) / (F, V_in, 3) -> float32 (V_out, 3) / (F, V_out, 3) NumPy, or ``out`` filled
@@ -62,9 +62,14 @@ class HostArrays:
         return 1
 
     def workers(self) -> ThreadPoolExecutor:
-        """The worker threads (made on first use): frame ranges on cpu, host copies on CUDA."""
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(max_workers=max(self.cpu_threads, self.host_copy_threads()))
+        """The worker threads (made on first use): frame ranges on cpu, host copies on CUDA. Made again,
+        larger, where :meth:`host_copy_threads` has grown since (a class attribute changed between calls;
+        every earlier task has been waited for by then)."""
+        need = max(self.cpu_threads, self.host_copy_threads())
+        if self._pool is None or self._pool_size < need:
+            if self._pool is not None:
+                self._pool.shutdown(wait=False)
+            self._pool, self._pool_size = ThreadPoolExecutor(max_workers=need), need
         return self._pool
 
 

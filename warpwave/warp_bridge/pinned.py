@@ -4,10 +4,14 @@ Frames go host -> device -> host in chunks of at most ``max_chunk_bytes``: the c
 and the copy out run on three streams with two buffer sets, so one chunk's copies overlap another's
 compute and the device memory used is bounded for any frame count. Pinned host arrays (warp cpu
 arrays with ``pinned=True``) are read and written by DMA directly; other host data goes through
-pinned staging buffers, copied by up to 8 host threads (one core alone reaches only part of the
-host's memory bandwidth).
+pinned staging buffers, copied by up to :attr:`NumpyCuda.copy_threads` host threads (one core alone
+reaches only part of the host's memory bandwidth). By default (:attr:`NumpyCuda.overlap_host_copies`)
+the copy of one chunk's results out of its pinned buffer and the copy of a later chunk's input into
+pinned memory run at once on those threads, instead of one after the other.
 """
 from __future__ import annotations
+
+from concurrent.futures import wait as _wait_futures
 
 import numpy as np
 import warp as wp
@@ -36,22 +40,68 @@ class NumpyCuda(HostArrays):
             return None
         return wp.array(a.reshape(-1, v, 3), dtype=wp.vec3, device="cpu", copy=False)
 
+    # Host copy threads at most (fewer where available_cores() is lower): the staging copies of one chunk
+    # are split over them. Measured on an H100's 16-core host (tools/probe_host_paths.py, NumPy in / out
+    # with out=, overlapped copies, of the pinned copies' rate): 16 threads 59.9% / 54.9% (paper /
+    # production scale), 8 threads 58.7% / 52.4%; one copy after the other, 8 threads 50.8% / 41.4%.
+    copy_threads = 16
+    # A staging copy of at least this many bytes is split over the copy threads (below, one thread
+    # copies it: handing rows to the pool costs more than it saves).
+    split_copy_bytes = 4 << 20
+    # Run the copy of chunk n's input into pinned memory and the copy of chunk n - 2's results out of
+    # the same buffer set's pinned output at once on the copy threads (each still split over them),
+    # and issue the chunk's copy in and launches before the copy out of chunk n - 2 has finished; False:
+    # one copy after the other, then the launches, as before (the A/B of tools/probe_host_paths.py).
+    # Results are the same bit for bit either way.
+    overlap_host_copies = True
+    # Overlapped copies of fewer bytes together than this run one after the other on the calling thread
+    # (a pool round trip, tens of us, is more than two small copies take).
+    overlap_min_bytes = 1 << 20
+
     def host_copy_threads(self) -> int:
-        return min(8, available_cores())
+        return max(1, min(self.copy_threads, available_cores()))
+
+    def copy_pieces(self, dst: np.ndarray, src: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(dst, src)`` (each (R, V, 3), same R) cut into the row ranges one thread each copies: one
+        range below :attr:`split_copy_bytes`, else up to :meth:`host_copy_threads` about equal ones."""
+        n = dst.shape[0]
+        k = min(self.host_copy_threads(), n)
+        if k <= 1 or dst.nbytes < self.split_copy_bytes:
+            return [(dst, src)]
+        cuts = np.linspace(0, n, k + 1).round().astype(int)
+        return [(dst[a:b], src[a:b]) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
 
     def host_copy(self, dst: np.ndarray, src: np.ndarray):
         """``dst[...] = src`` (float32 cast) split over the host copy threads: NumPy releases the GIL in
         its copy loop, and one core alone reaches only part of the host's memory bandwidth."""
-        n = dst.shape[0]
-        k = min(self.host_copy_threads(), n)
-        if k <= 1 or dst.nbytes < (4 << 20):
+        pieces = self.copy_pieces(dst, src)
+        if len(pieces) == 1:
             np.copyto(dst, src, casting="unsafe")
             return
-        cuts = np.linspace(0, n, k + 1).round().astype(int)
-        futs = [self.workers().submit(np.copyto, dst[a:b], src[a:b], casting="unsafe")
-                for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
-        for f in futs:
+        pool = self.workers()
+        for f in [pool.submit(np.copyto, d, s, casting="unsafe") for d, s in pieces]:
             f.result()
+
+    def start_copies(self, pairs: list) -> list:
+        """Start the host copies ``pairs`` (each ``(dst, src)`` as :meth:`host_copy`, or None) at once on
+        the copy threads, every one split as :meth:`host_copy`, in list order (the pool takes them first
+        in, first out); returns one ``wait()`` per pair that returns once that copy is done. The pairs
+        must not overlap in memory (the caller checks). Below :attr:`overlap_min_bytes` together they
+        are copied here, now, one after the other."""
+        live = [p for p in pairs if p is not None]
+        if sum(d.nbytes for d, _ in live) < self.overlap_min_bytes:
+            for p in live:
+                self.host_copy(*p)
+            return [_done] * len(pairs)
+        pool = self.workers()
+        waits = []
+        for p in pairs:
+            if p is None:
+                waits.append(_done)
+                continue
+            futs = [pool.submit(np.copyto, d, s, casting="unsafe") for d, s in self.copy_pieces(*p)]
+            waits.append(lambda futs=futs: _wait_all(futs))
+        return waits
 
     def buffers(self, key: str, rows: int, v: int, pinned: bool) -> wp.array:
         """Reused (rows, v) vec3 buffer, on the host (pinned) or on the device."""
@@ -90,25 +140,45 @@ class NumpyCuda(HostArrays):
                              h_out=None if out_pinned is not None else self.buffers(f"h_out{s}", rows, v_out, True),
                              copied_in=None, done=None, out_done=None, span=None))
 
-        def drain(st):
+        overlap = self.overlap_host_copies
+
+        def drain_pair(st):
+            """Wait for ``st``'s last copy out (its d_out and pinned output are free after); the host copy
+            of those rows into ``out`` as (dst, src), or None where ``out`` is pinned (written by DMA)."""
             wp.synchronize_event(st["out_done"])
-            a, b = st["span"]
-            if out_pinned is None:
-                self.host_copy(out[a:b], st["h_out"].numpy()[:b - a])
             st["out_done"] = None
+            if out_pinned is not None:
+                return None
+            a, b = st["span"]
+            return out[a:b], st["h_out"].numpy()[:b - a]
+
+        def fill_pair(st, a, b):
+            """Wait for ``st``'s last copy in (its pinned input is free after); the host copy of
+            ``x[a:b]`` into that pinned input as (dst, src)."""
+            if st["copied_in"] is not None:
+                wp.synchronize_event(st["copied_in"])
+            return st["h_in"].numpy()[:b - a], x[a:b]
 
         for n, (a, b) in enumerate(chunks):
             st = sets[n % len(sets)]
-            if st["out_done"] is not None:
-                drain(st)                       # also orders this set's reuse after its last chunk
             c = b - a
-            if direct_in:
-                h_src = src_pinned[a:b]
+            # This set's previous rows out of its pinned output (which also orders the set's reuse after
+            # its last chunk), then this chunk's rows into its pinned input.
+            drain = drain_pair(st) if st["out_done"] is not None else None
+            if overlap:
+                fill = None if direct_in else fill_pair(st, a, b)
+                if drain is not None and fill is not None and np.may_share_memory(drain[0], fill[1]):
+                    self.host_copy(*drain)      # out= overlaps these input rows: written first, as serially
+                    drain = None
+                wait_fill, wait_drain = self.start_copies([fill, drain])
             else:
-                if st["copied_in"] is not None:
-                    wp.synchronize_event(st["copied_in"])
-                self.host_copy(st["h_in"].numpy()[:c], x[a:b])
-                h_src = st["h_in"]
+                if drain is not None:
+                    self.host_copy(*drain)
+                if not direct_in:
+                    self.host_copy(*fill_pair(st, a, b))
+                wait_fill = wait_drain = _done
+            wait_fill()                         # the copy in below reads the pinned input
+            h_src = src_pinned[a:b] if direct_in else st["h_in"]
             if st["done"] is not None:
                 s_in.wait_event(st["done"])     # this set's d_in is free once its last compute is done
             wp.copy(st["d_in"], h_src, count=c * v_in, stream=s_in)
@@ -117,11 +187,32 @@ class NumpyCuda(HostArrays):
             enqueue(st["d_in"][:c], st["d_out"][:c], None)
             st["done"] = compute.record_event()
             s_out.wait_event(st["done"])
+            wait_drain()                        # the copy out below overwrites the set's pinned output
             if out_pinned is not None:
                 wp.copy(out_pinned[a:b], st["d_out"], count=c * v_out, stream=s_out)
             else:
                 wp.copy(st["h_out"], st["d_out"], count=c * v_out, stream=s_out)
             st["out_done"] = s_out.record_event()
             st["span"] = (a, b)
-        for st in sorted((s for s in sets if s["out_done"] is not None), key=lambda s: s["span"][0]):
-            drain(st)
+        # the last chunk of each set, in frame order; overlapped: the earlier one copied while the later
+        # one's copy out finishes
+        rest = sorted((s for s in sets if s["out_done"] is not None), key=lambda s: s["span"][0])
+        if overlap:
+            for w in [self.start_copies([drain_pair(st)])[0] for st in rest]:
+                w()
+        else:
+            for st in rest:
+                pair = drain_pair(st)
+                if pair is not None:
+                    self.host_copy(*pair)
+
+
+def _done():
+    """The ``wait()`` of a copy already done (or of none)."""
+
+
+def _wait_all(futs):
+    """Wait for every future (no copy of the group runs on after this returns), then raise the first error."""
+    _wait_futures(futs)
+    for f in futs:
+        f.result()
