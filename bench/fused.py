@@ -308,6 +308,17 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                 p.preview_form = form
                 prev.append((f"multi-launch kernels, preview {form}", p))
             if dev.is_cuda:
+                # the grid form (one launch, grid barriers) with its default and two other block sizes
+                from warpwave.warp_bridge.grid import GridPreview
+
+                for bd, blocks in ((None, None), (64, None), (96, None), (128, None), (128, dev.sm_count),
+                                   (256, None), (512, None)):
+                    p = plan.pipeline(device, kernel="multi")
+                    p.preview_form = "grid"
+                    if bd is not None:
+                        p._grid = GridPreview(p._grid_preview().tables, p.sizes, p.device, bd, blocks)
+                    g = p._grid_preview()
+                    prev.append((f"grid preview, {g.blocks} x {g.block_dim}", p))
                 p = multi_csr_pipeline(plan, device)
                 p.preview_form = "multi"
                 prev.append(("multi-launch kernels, CSR tables, preview multi", p))
@@ -328,6 +339,17 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                                            equal_to_batch=bool(np.array_equal(got, batch)),
                                            max_vs_batch=float(np.abs(got - batch).max())))
                 log(f"  preview host {name}: {1e6 * m['median_s']:.1f} us")
+                if dev.is_cuda and p is auto:     # pinned host frame into a pinned host result: no host copy
+                    pin_in, pin_out = p.pinned_frames(1), p.pinned_frames(1)
+                    pin_in.numpy()[0] = one
+                    fi, fo = pin_in[0], pin_out[0]
+                    m = measure(lambda: p.preview(fi, out=fo), budget_s=0.5, min_repeats=200, max_repeats=3000,
+                                warmup=3)
+                    res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
+                                               path=f"warp preview, pinned in / pinned out, {name}", **m,
+                                               median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
+                                               equal_to_preview=bool(np.array_equal(fo.numpy(), got))))
+                    log(f"  preview pinned {name}: {1e6 * m['median_s']:.1f} us")
                 if dev.is_cuda:
                     od = wp.array(one, dtype=wp.vec3, device=device)
                     m = measure(lambda: p.preview(od), sync=sync, budget_s=0.5, min_repeats=200, max_repeats=3000,

@@ -4,6 +4,7 @@
 Warp module, so one compile per machine and device). :mod:`warpwave.kernels.fused` holds the fused
 retarget (every stage of a block of frames in one launch; one small Warp module per tile size and
 frames per block, compiled when first launched). :mod:`warpwave.kernels.split` holds the update stages of
-one frame with each row over several lanes (the CUDA preview). The bridge that uploads tables and launches them is
+one frame with each row over several lanes; :mod:`warpwave.kernels.preview` one frame's whole retarget in
+one launch over many blocks with grid barriers (the CUDA preview). The bridge that uploads tables and launches them is
 :mod:`warpwave.warp_bridge` (public names in :mod:`warpwave.warp_backend`).
 """

@@ -166,8 +166,8 @@ def assert_close(got, ref, bound, what):
 
 def assert_preview(got, batch_row, bound, what, device):
     """A preview frame against the batch's: bit for bit on cpu; on CUDA within the stage's float32
-    bound, since its update rows run split over lanes there (PREVIEW_FORM "split",
-    warpwave/kernels/split.py: the same sums in another order). A second preview equals the first."""
+    bound, since its update rows run split over lanes there (PREVIEW_FORM "grid",
+    warpwave/kernels/preview.py: the same sums in another order)."""
     if resolve_device(device).is_cpu:
         assert np.array_equal(got, batch_row), what
     else:
@@ -371,8 +371,8 @@ def test_preview_forms(tables, device):
     p = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k)
     out = p.retarget(S)
     same = "fused" if p.fused is not None else "multi"
-    assert p.preview_form == ("fused" if p.device.is_cpu else "split")
-    for form in ("multi", "fused", "split"):
+    assert p.preview_form == ("fused" if p.device.is_cpu else "grid")
+    for form in p.PREVIEW_FORMS:
         p.preview_form = form
         got = p.preview(S[1])
         assert_close(got, out[1], tol(S - S0, S0, T0), f"preview {form}")

@@ -9,7 +9,7 @@ out=${1:?usage: bash tools/gpu_verify.sh OUT_DIR}
 mkdir -p "$out"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee "$out/gpu.txt"
 python3 -c "import warp, numpy, scipy; print('warp', warp.__version__, 'numpy', numpy.__version__, 'scipy', scipy.__version__)" | tee -a "$out/gpu.txt"
-cuda_tests="tests/test_warp_backend.py tests/test_backend_dispatch.py tests/test_warp_bridge.py tests/test_fused.py tests/test_pipeline.py"
+cuda_tests="tests/test_warp_backend.py tests/test_backend_dispatch.py tests/test_warp_bridge.py tests/test_fused.py tests/test_grid_preview.py tests/test_pipeline.py"
 WARPWAVE_STAGE_ERRORS="$out/stage_errors.json" timeout 240 python3 -m pytest -q -rs $cuda_tests > "$out/cuda_tests.txt" 2>&1
 echo "cuda tests rc=$?"; tail -4 "$out/cuda_tests.txt"
 timeout 60 python3 -m bench.fused --export /tmp/plans --only paper > "$out/export.txt" 2>&1

@@ -5,6 +5,15 @@ launch sequence and the copy back through pinned buffers; for device frames the 
 between two captured device buffers (the frame is copied in and the result out around the replay, so
 the graph's buffer addresses never change). On cpu the launches are recorded once (``Launch``
 commands) and replayed, which skips the per-launch argument packing.
+
+Where the launches read their input once and write their output once (``direct_host``: the grid
+preview, :mod:`warpwave.kernels.preview`), a host frame's graph has no copies at all: the kernel reads
+the pinned input and writes the pinned output in place over the bus (CUDA maps pinned memory into the
+device's address space at the same address), which saves the two copy nodes' latency
+(measured on an H200, paper scale: 59.7 against 68.4 us host in / host out; production scale 325 against
+335 us). The two host copies of a frame (caller -> pinned,
+pinned -> result) stay on the calling thread: split over a pool's threads they measured twice as slow
+at production scale (waking the threads costs more than the copy of 1 MB).
 """
 from __future__ import annotations
 
@@ -14,14 +23,23 @@ import warp as wp
 
 class PreviewGraphs:
     """Preview state of one pipeline of ``v`` vertices; ``enqueue(src (1, v), dst (1, v), record)``
-    enqueues (``record`` None) or records (``record`` a list) the launches of one frame."""
+    enqueues (``record`` None) or records (``record`` a list) the launches of one frame.
+    ``direct_host``: the launches read ``src`` once and write ``dst`` once, so on CUDA they may take
+    pinned host memory directly (:attr:`zero_copy`)."""
 
-    def __init__(self, device, v: int, enqueue):
-        self.device, self.v, self.enqueue = device, v, enqueue
+    # CUDA, ``direct_host``: host frames read and written by the kernel in pinned memory, no copy nodes.
+    # False: the graph of copy in, launches, copy out (the A/B of tools/probe_host_paths.py).
+    zero_copy = True
+    # Graphs kept for pinned frame / pinned result pairs (:meth:`run_pinned`), most recent first.
+    PINNED_GRAPHS = 4
+
+    def __init__(self, device, v: int, enqueue, direct_host: bool = False):
+        self.device, self.v, self.enqueue, self.direct_host = device, v, enqueue, direct_host
         self._cache = {}
 
-    def run_host(self, x: np.ndarray) -> np.ndarray:
-        """One checked (v, 3) real host frame -> a new (v, 3) float32 array (waits for the result)."""
+    def run_host(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """One checked (v, 3) real host frame -> ``out`` (a checked (v, 3) float32 array) or a new (v, 3)
+        float32 array, the caller's to keep (a new one every call); waits for the result."""
         p = self.host()
         np.copyto(p["h_in"], x, casting="unsafe")
         if self.device.is_cpu:
@@ -30,7 +48,43 @@ class PreviewGraphs:
         else:
             wp.capture_launch(p["graph"])
             wp.synchronize_stream(wp.get_stream(self.device))
-        return p["h_out"].copy()
+        if out is None:
+            return p["h_out"].copy()
+        np.copyto(out, p["h_out"])
+        return out
+
+    def run_pinned(self, src: wp.array, dst: wp.array) -> wp.array:
+        """(CUDA) A pinned host frame ``src`` -> the pinned host result ``dst``, both (1, v) vec3 warp cpu
+        arrays, with no host copy: one graph per (src, dst) pair, captured on its first use and kept for
+        the :attr:`PINNED_GRAPHS` most recent pairs (a preview loop reuses its buffers); the launches
+        read and write the pinned memory in place where ``direct_host`` (else the graph copies it
+        through device buffers). Waits for the result; returns ``dst``."""
+        key = (src.ptr, dst.ptr)
+        pairs = self._cache.setdefault("pinned", {})
+        entry = pairs.pop(key, None)
+        if entry is None:
+            entry = self._pinned_graph(src, dst)
+            while len(pairs) >= self.PINNED_GRAPHS:
+                pairs.pop(next(iter(pairs)))
+        pairs[key] = entry                      # most recent last
+        wp.capture_launch(entry["graph"])
+        wp.synchronize_stream(wp.get_stream(self.device))
+        return dst
+
+    def _pinned_graph(self, src: wp.array, dst: wp.array) -> dict:
+        """The captured graph of one pinned (src, dst) pair (it keeps both arrays alive)."""
+        v = self.v
+        direct = self.direct_host and self.zero_copy
+        p = None if direct else self.host()     # its device buffers (made before the capture)
+        with wp.ScopedDevice(self.device), wp.ScopedCapture(device=self.device) as cap:
+            if direct:
+                self.enqueue(wp.array(ptr=src.ptr, shape=(1, v), dtype=wp.vec3, device=self.device),
+                             wp.array(ptr=dst.ptr, shape=(1, v), dtype=wp.vec3, device=self.device), None)
+            else:
+                wp.copy(p["d_in"], src)
+                self.enqueue(p["d_in"], p["d_out"], None)
+                wp.copy(dst, p["d_out"])
+        return {"graph": cap.graph, "arrays": (src, dst)}
 
     def host(self) -> dict:
         """Host buffers (pinned on CUDA) with (v, 3) NumPy views; cpu: the recorded launches; CUDA: the
@@ -46,6 +100,13 @@ class PreviewGraphs:
         if self.device.is_cpu:
             p["cmds"] = []
             self.enqueue(h_in, h_out, p["cmds"])
+        elif self.direct_host and self.zero_copy:
+            # the pinned buffers as device arrays (the same addresses, reached over the bus)
+            d_in = wp.array(ptr=h_in.ptr, shape=(1, v), dtype=wp.vec3, device=self.device)
+            d_out = wp.array(ptr=h_out.ptr, shape=(1, v), dtype=wp.vec3, device=self.device)
+            with wp.ScopedDevice(self.device), wp.ScopedCapture(device=self.device) as cap:
+                self.enqueue(d_in, d_out, None)
+            p.update(d_in=d_in, d_out=d_out, graph=cap.graph, zero_copy=True)
         else:
             d_in = wp.zeros((1, v), dtype=wp.vec3, device=self.device)
             d_out = wp.zeros((1, v), dtype=wp.vec3, device=self.device)
@@ -53,7 +114,7 @@ class PreviewGraphs:
                 wp.copy(d_in, h_in)
                 self.enqueue(d_in, d_out, None)
                 wp.copy(h_out, d_out)
-            p.update(d_in=d_in, d_out=d_out, graph=cap.graph)
+            p.update(d_in=d_in, d_out=d_out, graph=cap.graph, zero_copy=False)
         self._cache["host"] = p
         return p
 

@@ -7,17 +7,20 @@ import warp as wp
 
 from ..checks import check_int
 from . import schedule
-from .arrays import array_kind, frames_shape, real_array
+from .arrays import array_kind, frames_shape, host_out, host_view, real_array
 from .fused import (KERNEL_CHOICES, PREVIEW_BLOCK_DIM, FusedChoice, choose_fused, enqueue_fused,
                     fused_tables)
 from .graphs import PreviewGraphs
+from .grid import GridPreview
 from .runner import DEFAULT_MAX_CHUNK_BYTES, _Runner
 from .tables import retarget_tables, vec3_table
 
 # How a preview frame runs per device kind (WarpRetargetPipeline.preview_form): "fused" (one frame per
 # block; on CUDA one block), "split" (CUDA: the multi-launch kernels with the update rows over several
-# lanes, measured 83.7 against 108 us host to host on an H200 at paper scale) or "multi".
-PREVIEW_FORM = {"cpu": "fused", "cuda": "split"}
+# lanes), "grid" (CUDA: every stage in one launch over many blocks, grid barriers between) or "multi".
+# Measured on an H200 in one run, host in / host out (bench/fused.py): paper scale grid 69.9 us, split
+# 88.0, multi 110.2; production scale grid 362.9 us, split 381.3, multi 400.2.
+PREVIEW_FORM = {"cpu": "fused", "cuda": "grid"}
 
 
 class WarpRetargetPipeline(_Runner):
@@ -42,9 +45,9 @@ class WarpRetargetPipeline(_Runner):
         multi-launch).
     frames_per_block, block_dim : the fused kernel's frames per block (1, 2, 3, 4 or 8) and threads
         per block (CUDA); default: 8 frames, one lane on cpu; 3 frames, 512 threads on CUDA. A preview
-        frame (:attr:`preview_form`: "split" by default on CUDA, "fused" on cpu) runs the multi-launch
-        kernels with split update rows, or the fused kernel (on CUDA one block of
-        :data:`~.fused.PREVIEW_BLOCK_DIM` threads).
+        frame (:attr:`preview_form`: "grid" by default on CUDA, "fused" on cpu) runs every stage in one
+        launch over many blocks (CUDA), the multi-launch kernels (with split update rows on CUDA), or the
+        fused kernel (on CUDA one block of :data:`~.fused.PREVIEW_BLOCK_DIM` threads).
     """
 
     def __init__(self, prediction, update, coefficient_maps, source_neutral, target_neutral, device=None,
@@ -79,10 +82,10 @@ class WarpRetargetPipeline(_Runner):
         self._tables = retarget_tables(self.device, self.source_neutral, self.maps, self.map_details,
                                        self.target_neutral, self.target_residual)
         self._steps = schedule.retarget(self._lazy)
-        self._preview = PreviewGraphs(self.device, vn, self._enqueue_preview)
-        self._preview_form = PREVIEW_FORM["cpu" if self.device.is_cpu else "cuda"]
         self.fused = choose_fused(self.device, vn, kernel, frames_per_block, block_dim)
         self._fused_tables = None
+        self._grid = None
+        self._pinned_last = None        # (frame, out, pinned views) of the last pinned preview
         if self.fused is not None:
             self._fused_tables = fused_tables(self.prediction, self.update, self.sizes, self.maps, self.map_details,
                                               self.source_neutral, self.target_neutral, self.device)
@@ -90,6 +93,7 @@ class WarpRetargetPipeline(_Runner):
             self._preview_fused = FusedChoice(self.fused.capacity, 1, 1 if self.device.is_cpu else PREVIEW_BLOCK_DIM)
             for fz in (self.fused, self._preview_fused):
                 wp.load_module(fz.kernel.module, device=self.device)
+        self.preview_form = PREVIEW_FORM["cpu" if self.device.is_cpu else "cuda"]
 
     @classmethod
     def from_plan(cls, plan, device=None, **kwargs) -> "WarpRetargetPipeline":
@@ -105,11 +109,11 @@ class WarpRetargetPipeline(_Runner):
         else:
             self._enqueue_multi(src, dst, record)
 
-    PREVIEW_FORMS = ("fused", "split", "multi")
+    PREVIEW_FORMS = ("fused", "split", "multi", "grid")
 
     @property
     def preview_form(self) -> str:
-        """How a preview frame runs (:meth:`_enqueue_preview`): "fused", "split" (CUDA) or "multi";
+        """How a preview frame runs (:meth:`_enqueue_preview`): "fused", "split" (CUDA), "multi" or "grid" (CUDA);
         default :data:`PREVIEW_FORM` of the device's kind. Setting it drops the captured
         preview graphs, so the next preview runs the new form."""
         return self._preview_form
@@ -119,7 +123,12 @@ class WarpRetargetPipeline(_Runner):
         if form not in self.PREVIEW_FORMS:
             raise ValueError(f"preview_form must be one of {self.PREVIEW_FORMS}, got {form!r}")
         self._preview_form = form
-        self._preview = PreviewGraphs(self.device, self.num_vertices(), self._enqueue_preview)
+        grid = form == "grid" and self.device.is_cuda
+        self._preview = PreviewGraphs(self.device, self.num_vertices(), self._enqueue_preview, direct_host=grid)
+        if grid:
+            # made now, not on the first preview: that runs inside a graph capture, where the tables'
+            # uploads and the buffers' allocations would be captured into the graph
+            self._grid_preview()
 
     def _enqueue_preview(self, src, dst, record):
         """The launches of one preview frame, by :attr:`preview_form`: ``"fused"``, the fused kernel
@@ -127,14 +136,29 @@ class WarpRetargetPipeline(_Runner):
         block: the whole frame's work in one CTA; the multi-launch kernels where it does not fit);
         ``"split"`` (CUDA), the multi-launch kernels with each update row over several lanes
         (:mod:`warpwave.kernels.split`; equal to :meth:`retarget` to float32 rounding, not bit for bit);
-        ``"multi"``, the multi-launch kernels."""
+        ``"multi"``, the multi-launch kernels; ``"grid"`` (CUDA), every stage in one launch over many
+        blocks with a grid barrier between stages (:mod:`warpwave.kernels.preview`; to float32 rounding
+        too). On cpu "split" and "grid" run the multi-launch kernels."""
         form = self.preview_form
-        if form == "fused" and self.fused is not None:
+        if form == "grid" and self.device.is_cuda:
+            self._grid_preview().enqueue(src, dst)
+        elif form == "fused" and self.fused is not None:
             self._enqueue_fused(src, dst, record, 0, self._preview_fused)
         elif form == "split" and self.device.is_cuda:
             self._run_steps(self._steps, src, dst, self._tables, record, split=True)
         else:
             self._enqueue_multi(src, dst, record)
+
+    def _grid_preview(self) -> GridPreview:
+        """The grid preview's state (made on first use; the all-level tables too where the batch does
+        not run the fused kernel)."""
+        if self._grid is None:
+            if self._fused_tables is None:
+                self._fused_tables = fused_tables(self.prediction, self.update, self.sizes, self.maps,
+                                                  self.map_details, self.source_neutral, self.target_neutral,
+                                                  self.device)
+            self._grid = GridPreview(self._fused_tables, self.sizes, self.device)
+        return self._grid
 
     def _enqueue_fused(self, src, dst, record, slot: int = 0, fz: FusedChoice | None = None):
         """One launch, one block per ``frames_per_block`` frames (:mod:`warpwave.kernels.fused`)."""
@@ -163,16 +187,34 @@ class WarpRetargetPipeline(_Runner):
         return wp.empty((frames, self.num_vertices()), dtype=wp.vec3, device="cpu", pinned=self.device.is_cuda)
 
     # -- preview ----------------------------------------------------------------------------------
-    def preview(self, frame):
-        """One frame with minimal latency: preallocated buffers reused; on CUDA the whole launch
-        sequence (and, for host arrays, the copies through pinned memory) is one CUDA graph captured
-        on the first call and replayed (:mod:`.graphs`). Returns a new array of the input's kind; the
-        result equals ``retarget(frame)`` to float32 rounding, and bit for bit where ``preview_form``
-        runs the batch's kernels (the default on cpu: "fused" with the fused batch; "split", the CUDA
-        default, sums its update rows in another order). Host (NumPy) frames wait for the result;
-        device frames do not."""
+    def preview(self, frame, out=None):
+        """One frame with minimal latency: preallocated buffers reused; on CUDA the launches are a CUDA
+        graph captured on the first call and replayed (:mod:`.graphs`): for host frames the copies
+        through pinned memory too, or, in the grid form, the kernel reads and writes the pinned memory
+        itself. The result equals ``retarget(frame)`` to float32 rounding, and bit for bit where
+        ``preview_form`` runs the batch's kernels (the default on cpu: "fused" with the fused batch;
+        "grid", the CUDA default, sums its update rows in another order).
+
+        frame : (V_n, 3) NumPy (any real dtype), a warp array ((V_n,) vec3 or (V_n, 3) float32; on the
+            host or this device), a torch tensor or another DLPack producer.
+        out : None (a new array of the input's kind), or, for a host frame, the host array to write the
+            result into and return: a float32 C-contiguous (V_n, 3) NumPy array or warp cpu array (a
+            device frame with ``out`` is a ValueError, as for ``retarget``). A pinned host frame with a
+            pinned ``out`` (:meth:`pinned_frames` rows) on CUDA runs with no host copy at all (a graph
+            per buffer pair, kept for the last few pairs).
+
+        Host frames wait for the result; device frames do not."""
+        last = self._pinned_last
+        if last is not None and frame is last[0] and out is last[1]:    # the same pinned pair again
+            self._preview.run_pinned(last[2], last[3])
+            return out
         v = self.num_vertices()
         kind = array_kind(frame)
+        pinned_in = None
+        frame_in = frame
+        if kind == "warp" and frame.device.is_cpu and out is not None:    # into a host out: its NumPy view
+            frame, pinned_in = host_view(frame, v, "frame")
+            kind = "numpy"
         if kind != "numpy":
             if kind == "dlpack":
                 frame = wp.from_dlpack(frame)
@@ -182,10 +224,20 @@ class WarpRetargetPipeline(_Runner):
             if shape != (v, 3):
                 raise ValueError(f"frame must have shape ({v}, 3), got {shape}")
             if self.device.is_cpu:
-                return self.retarget(frame)
-            return self._apply(frame, v, v, "frame", self._preview.device_step())
+                return self.retarget(frame, out=out)
+            return self._apply(frame, v, v, "frame", self._preview.device_step(), out)
         x = real_array(frame, "frame")
         _, single = frames_shape(x.shape, v, "frame")
         if not single:
             raise ValueError(f"frame must have shape ({v}, 3), got {x.shape}")
-        return self._preview.run_host(x)
+        if out is None:
+            return self._preview.run_host(x)
+        dst, pinned_out = host_out(out, 1, True, v)
+        if self.device.is_cuda and pinned_in is not None and pinned_out is not None and x.dtype == np.float32:
+            self._preview.run_pinned(pinned_in, pinned_out)
+            # a loop passes the same two arrays again: the next call skips their checks and views (they
+            # stay valid after a change of preview form: the pinned graphs are keyed by address)
+            self._pinned_last = (frame_in, out, pinned_in, pinned_out)
+        else:
+            self._preview.run_host(x, dst[0])
+        return out

@@ -1,0 +1,135 @@
+"""The CUDA preview form "grid" (warpwave.kernels.preview: every stage of one frame in one launch over
+many blocks, a grid barrier between stages).
+
+The oracle, tables and tolerance are those of tests/test_warp_backend.py (float32 against float64:
+``1e-5 * max|displacement| + 4 * eps32 * (max|S0| + max|T0|)``). On CUDA each case runs with the
+default launch and with one block of 32 threads (every stage in many rounds, every barrier met by one
+block) and with several blocks of 64 (rows of one stage spread over blocks, each barrier met by all);
+the barrier counter only grows, so previews after the first check that it needs no reset. On cpu the
+form runs the multi-launch kernels (a grid barrier cannot be met by Warp's cpu threads, which run one
+after another), bit for bit as their batch.
+"""
+import numpy as np
+import pytest
+import warp as wp
+
+from warpwave.warp_backend import WarpRetargetPipeline
+from warpwave.warp_bridge.grid import GridPreview
+
+from test_warp_backend import (_pipeline_case, assert_close, ict_tables, oracle_retarget, tables,  # noqa: F401
+                               tol)
+
+
+@pytest.mark.parametrize("local", [False, True], ids=["global", "local"])
+def test_grid_preview_equals_oracle(tables, device, local):  # noqa: F811 (tables: the imported fixture)
+    N, A, s = tables
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(31), local, frames=4)
+    ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
+    bound = tol(S - S0, S0, T0)
+    p = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k)
+    p.preview_form = "grid"
+    if p.device.is_cpu:
+        multi = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k, kernel="multi")
+        assert np.array_equal(p.preview(S[1]), multi.retarget(S[1]))
+        return
+    launches = [None, (32, 1), (64, min(3, p.device.sm_count))]
+    for launch in launches:
+        if launch is not None:
+            tb = p._grid_preview().tables
+            p.preview_form = "grid"              # drops the captured graphs (they hold the old launch)
+            p._grid = GridPreview(tb, p.sizes, p.device, *launch)
+            assert (p._grid.block_dim, p._grid.blocks) == launch
+        for f in (1, 3, 1):
+            assert_close(p.preview(S[f]), ref[f], bound, "preview grid")
+        d = wp.array(S[2].astype(np.float32), dtype=wp.vec3, device=p.device)
+        assert_close(p.preview(d).numpy(), ref[2], bound, "preview grid")
+    assert int(p._grid.counter.numpy()[0]) > 0
+
+
+def test_grid_preview_one_level(ict_tables, device):  # noqa: F811
+    """The real ICT operators (one level, 9,409 -> 37,280 vertices): the level-0 step reads the source
+    itself and the last stage is the first synthesis prediction."""
+    wt, v, N, A = ict_tables
+    rng = np.random.default_rng(32)
+    vn = N[0].shape[0] + N[0].shape[1]
+    S0 = 10.0 * rng.normal(size=(vn, 3))
+    T0 = S0 + rng.normal(size=(vn, 3))
+    maps = 1.1 * np.broadcast_to(np.eye(3), (vn, 3, 3))
+    S = S0 + 0.2 * rng.normal(size=(2, vn, 3))
+    ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
+    p = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=vn)
+    p.preview_form = "grid"
+    assert_close(p.preview(S[1]), ref[1], tol(S - S0, S0, T0), "preview grid")
+
+
+def test_grid_preview_arguments(tables, device):  # noqa: F811
+    N, A, s = tables
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(33), False, frames=1)
+    p = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k)
+    if p.device.is_cpu:
+        with pytest.raises(ValueError, match="CUDA only"):
+            GridPreview(None, p.sizes, p.device)
+        return
+    tb = p._grid_preview().tables
+    with pytest.raises(ValueError, match="multiple of 32"):
+        GridPreview(tb, p.sizes, p.device, 48)
+    with pytest.raises(ValueError, match="blocks"):
+        GridPreview(tb, p.sizes, p.device, 32, p.device.sm_count + 1)
+
+
+def test_host_frames_zero_copy(tables, device, monkeypatch):  # noqa: F811
+    """A host frame's preview is the same bit for bit whether the grid kernel reads and writes the
+    pinned buffers in place (PreviewGraphs.zero_copy, CUDA) or the graph copies them; a new array every
+    call."""
+    from warpwave.warp_bridge.graphs import PreviewGraphs
+
+    N, A, s = tables
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(34), True, frames=3)
+    got = {}
+    for zero_copy in (True, False):
+        monkeypatch.setattr(PreviewGraphs, "zero_copy", zero_copy)
+        p = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k)
+        p.preview_form = "grid"
+        runs = [p.preview(S[f]) for f in (0, 2, 0)]
+        assert runs[0] is not runs[2] and np.array_equal(runs[0], runs[2])
+        assert p._preview.host().get("zero_copy", False) == (zero_copy and p.device.is_cuda)
+        got[zero_copy] = runs
+    first = got[True]
+    for runs in got.values():
+        assert all(np.array_equal(a, b) for a, b in zip(runs, first))
+
+
+def test_preview_into_out(tables, device):  # noqa: F811
+    """``preview(frame, out=...)``: a NumPy out, a pinned host frame into a pinned out (CUDA: no host copy,
+    a graph per buffer pair; more pairs than PINNED_GRAPHS, a pair reused with new contents, the same
+    pair twice in a row): each equal bit for bit to ``preview(frame)``; a wrong out, or any out for a
+    device frame, is a ValueError."""
+    from warpwave.warp_bridge.graphs import PreviewGraphs
+
+    N, A, s = tables
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(35), True, frames=7)
+    p = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k)
+    v = s[-1]
+    ref = [p.preview(S[f]) for f in range(7)]
+    out = np.empty((v, 3), np.float32)
+    assert p.preview(S[3], out=out) is out and np.array_equal(out, ref[3])
+    frames = p.pinned_frames(PreviewGraphs.PINNED_GRAPHS + 2)
+    outs = p.pinned_frames(PreviewGraphs.PINNED_GRAPHS + 2)
+    for rnd in range(2):                             # the second round: the pairs' graphs again, new frames
+        for i in range(frames.shape[0]):
+            f = (i + rnd) % 7
+            frames.numpy()[i] = S[f].astype(np.float32)
+            fr, o = frames[i], outs[i]
+            got = p.preview(fr, out=o)
+            assert got is o and np.array_equal(o.numpy(), ref[f]), (rnd, i)
+            fr.numpy()[:] = S[(f + 1) % 7].astype(np.float32)      # the same pair again, new contents
+            assert p.preview(fr, out=o) is o and np.array_equal(o.numpy(), ref[(f + 1) % 7]), (rnd, i)
+    if p.device.is_cuda:
+        assert len(p._preview._cache["pinned"]) == PreviewGraphs.PINNED_GRAPHS
+        d = wp.array(S[5].astype(np.float32), dtype=wp.vec3, device=device)
+        with pytest.raises(ValueError, match="out= takes host arrays"):
+            p.preview(d, out=wp.empty(v, dtype=wp.vec3, device=device))
+    with pytest.raises(ValueError, match="out must be"):
+        p.preview(S[0], out=np.empty((v, 3), np.float64))
+    with pytest.raises(ValueError, match="out must be"):
+        p.preview(S[0], out=np.empty((v + 1, 3), np.float32))

@@ -1,0 +1,68 @@
+"""The CUDA preview form ``"grid"``: one frame in one launch over many blocks with grid barriers
+(:mod:`warpwave.kernels.preview`). Its state per pipeline: the all-level tables, a work row and the
+barrier counter."""
+from __future__ import annotations
+
+import warp as wp
+
+from ..checks import check_int
+from .launch import kernel_inputs
+
+# Threads per block of the grid preview: by default the fewest (a multiple of 32, at least
+# MIN_BLOCK_DIM) that give its widest stage a thread per row on at most one block per SM, so the rows
+# spread over every SM. Measured on an H200 (bench/fused.py, paper scale, host in / host out): 84 x 128
+# 69.9 us, 42 x 256 73.5 us, 21 x 512 81.2 us; at production scale 132 x 512 362.9 us, 132 x 256 366.6
+# us, 132 x 128 398.2 us.
+MIN_BLOCK_DIM = 64
+
+
+def default_launch(sizes, sm_count: int) -> tuple[int, int]:
+    """(block_dim, blocks) of the grid preview for a hierarchy of ``sizes`` on ``sm_count`` SMs."""
+    from ..kernels import preview as KP
+
+    widest = max(int(sizes[-1]), int(sizes[-2]) * KP.LANES)     # the last stage, the finest update
+    sms = max(1, int(sm_count))
+    per_block = -(-widest // sms)
+    block_dim = min(KP.MAX_BLOCK_DIM, max(MIN_BLOCK_DIM, -(-per_block // 32) * 32))
+    return block_dim, max(1, min(sms, -(-widest // block_dim)))
+
+
+class GridPreview:
+    """One-frame launches of :func:`~warpwave.kernels.preview.preview_frame` for one pipeline.
+
+    tables : the pipeline's :class:`~warpwave.kernels.fused.FusedTables` (on ``device``).
+    sizes : V_0 .. V_n of the hierarchy. block_dim : threads per block (a multiple of 32, at most
+    :data:`~warpwave.kernels.preview.MAX_BLOCK_DIM`; default :func:`default_launch`). blocks : blocks of
+    the launch; default enough for the widest stage (a thread per row, ``LANES`` per update row), at
+    most the device's SM count, so that every block is resident at once (fewer blocks take several
+    rounds per stage)."""
+
+    def __init__(self, tables, sizes, device, block_dim: int | None = None, blocks: int | None = None):
+        from ..kernels import preview as KP
+
+        if not device.is_cuda:
+            raise ValueError("the grid preview runs on CUDA only")
+        most = max(1, int(device.sm_count))
+        auto_dim, auto_blocks = default_launch(sizes, most)
+        if block_dim is None:
+            block_dim = auto_dim
+        block_dim = check_int("block_dim", block_dim, 32, KP.MAX_BLOCK_DIM)
+        if block_dim % 32:
+            raise ValueError(f"block_dim must be a multiple of 32, got {block_dim}")
+        if blocks is None:
+            widest = max(int(sizes[-1]), int(sizes[-2]) * KP.LANES)
+            blocks = auto_blocks if block_dim == auto_dim else min(most, -(-widest // block_dim))
+        self.kernel = KP.preview_frame
+        self.tables, self.device, self.block_dim = tables, device, block_dim
+        vn = int(sizes[-1])
+        self.blocks = check_int("blocks", blocks, 1, most)
+        self.threads = self.blocks * block_dim
+        self.work = wp.zeros((1, vn), dtype=wp.vec3, device=device)
+        self.counter = wp.zeros(1, dtype=wp.uint64, device=device)
+        wp.load_module(self.kernel.module, device=device)
+
+    def enqueue(self, src, dst):
+        """Frame 0 of ``src`` (1, V_n) vec3 -> frame 0 of ``dst`` (1, V_n) on the device's current stream."""
+        wp.launch(self.kernel, dim=self.threads, block_dim=self.block_dim, device=self.device,
+                  inputs=kernel_inputs(self.kernel, src=src, dst=dst, work=self.work, tb=self.tables,
+                                       counter=self.counter, threads=self.threads))
