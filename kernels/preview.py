@@ -16,15 +16,17 @@ to be a multiple of the launch's blocks when a launch starts, so a counter must 
 only (the bridge makes one with each launch shape). The fences make one stage's global
 writes visible to the next stage's loads on other SMs (the pattern of CUDA's cooperative grid sync).
 
-Work buffer. The first stage reads the frame once, in order, into ``work`` as ``S - S0``; ``work``
-then holds the displacement ``E`` as it is transformed in place (coarse at ``[0, V_0)``, level-``j``
-details at ``[V_j, V_{j+1})``), and the last stage writes ``dst = T0 + E`` once, in order (old
-vertices copied, new ones predicted in the same stage, which is why ``work`` is not ``dst``). So
-``src`` and ``dst`` may be pinned host memory read and written over the bus (the bridge's host
-preview does that: no copies before or after the launch). Tables: :class:`.fused.FusedTables`
-(predictions in sliced ELL, one thread per row; updates in CSR, ``LANES`` lanes per row reading
-consecutive entries). The sums of an update row run in another order than the one-thread-per-row
-kernels, so a frame agrees with them to float32 rounding, not bit for bit.
+Work buffer. The first stage reads the frame once, in order, into row 0 of ``work`` as ``S - S0``;
+analysis transforms row 0 in place (coarse at ``[0, V_0)``, level-``j`` details at ``[V_j,
+V_{j+1})``). Synthesis has one stage per level: level ``j``'s prediction and level ``j + 1``'s update
+together, for every vertex of level ``j + 1`` (its update gathers details only, its prediction old
+values only), reading the old values from one row of ``work`` and writing the other, the details from
+row 0. The last stage writes ``dst = T0 + E`` once, in order. So ``src`` and ``dst`` may be pinned
+host memory read and written over the bus (the bridge's host preview does that: no copies before or
+after the launch); a paper-scale frame (3 levels) meets 9 barriers. Tables: :class:`.fused.FusedTables`
+(predictions in sliced ELL, one thread per row in analysis and ``LANES`` lanes per row in synthesis;
+updates in CSR, ``LANES`` lanes per row reading consecutive entries). The sums run in another order
+than the one-thread-per-row kernels', so a frame agrees with them to float32 rounding, not bit for bit.
 
 CUDA only (launch with ``wp.launch(preview_frame, dim=blocks * block_dim, block_dim=block_dim)``,
 ``blocks`` at most the device's SM count, ``block_dim`` a multiple of 32 up to
@@ -91,8 +93,8 @@ def lane_sum(v: wp.vec3) -> wp.vec3:
 
 
 @wp.func
-def _predict(work: wp.array2d(dtype=wp.vec3), tb: FusedTables, j: int, k: int):
-    """``sum_e w_e work[0, idx_e]`` over the prediction row of new vertex ``V_j + k`` (sliced ELL, four
+def _predict(work: wp.array2d(dtype=wp.vec3), row: int, tb: FusedTables, j: int, k: int):
+    """``sum_e w_e work[row, idx_e]`` over the prediction row of new vertex ``V_j + k`` (sliced ELL, four
     entries in flight)."""
     first, end = _slice_span(tb.pe_off, tb.pe_lvl[j], k)
     acc = wp.vec3(0.0)
@@ -102,8 +104,21 @@ def _predict(work: wp.array2d(dtype=wp.vec3), tb: FusedTables, j: int, k: int):
         jb, wb = _entry(tb.pe_idx, tb.pe_w, e + SLICE, end, SLICE)
         jc, wc = _entry(tb.pe_idx, tb.pe_w, e + 2 * SLICE, end, SLICE)
         jd, wd = _entry(tb.pe_idx, tb.pe_w, e + 3 * SLICE, end, SLICE)
-        acc = acc + wa * work[0, ja] + wb * work[0, jb] + wc * work[0, jc] + wd * work[0, jd]
+        acc = acc + wa * work[row, ja] + wb * work[row, jb] + wc * work[row, jc] + wd * work[row, jd]
         e = e + 4 * SLICE
+    return acc
+
+
+@wp.func
+def _predict_part(work: wp.array2d(dtype=wp.vec3), row: int, tb: FusedTables, j: int, k: int, lane: int):
+    """This lane's part of :func:`_predict` (entries ``lane``, ``lane + LANES``, ...)."""
+    first, end = _slice_span(tb.pe_off, tb.pe_lvl[j], k)
+    acc = wp.vec3(0.0)
+    e = first + lane * SLICE
+    while e < end:
+        ja, wa = _entry(tb.pe_idx, tb.pe_w, e, end, SLICE)
+        acc = acc + wa * work[row, ja]
+        e = e + _LANES * SLICE
     return acc
 
 
@@ -134,7 +149,7 @@ def _update_part(work: wp.array2d(dtype=wp.vec3), tb: FusedTables, j: int, row: 
 
 def _preview_frame(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), work: wp.array2d(dtype=wp.vec3),
                   tb: FusedTables, counter: wp.array(dtype=wp.uint64), threads: int):
-    """Frame 0 of ``src`` (1, V_n) -> frame 0 of ``dst`` (1, V_n); ``work`` (1, V_n) scratch; ``threads``
+    """Frame 0 of ``src`` (1, V_n) -> frame 0 of ``dst`` (1, V_n); ``work`` (2, V_n) scratch; ``threads``
     = the launch's dim (blocks x block_dim); ``counter`` (1,) uint64, this pipeline's barrier counter."""
     g = wp.tid()
     n = tb.num_levels
@@ -159,7 +174,7 @@ def _preview_frame(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3
             k = r * threads + g
             if k < nj:
                 i = vj + k
-                work[0, i] = work[0, i] - _predict(work, tb, j, k)
+                work[0, i] = work[0, i] - _predict(work, 0, tb, j, k)
         grid_sync(counter)
         if j > 0 and tb.u_nnz[j] > 0:
             for r in range((vj + slots - 1) // slots):
@@ -186,43 +201,55 @@ def _preview_frame(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3
             work[0, row] = tb.maps[row] * c - m
     grid_sync(counter)
 
-    # synthesis, coarsest to finest (details mapped where they are read); the last stage writes T0 + E
-    for j in range(n):
+    # synthesis, coarsest to finest (details mapped where they are read). Level j's prediction and level
+    # j + 1's update are one stage: vertex i of level j + 1 is (old) its value or (new) its mapped detail
+    # plus its prediction, minus its update row of level j + 1, with both rows' entries over the LANES
+    # lanes. The stage reads the old values from row j % 2 of ``work`` and writes row 1 - j % 2 (rows 0
+    # and 1 alternate), and reads the details from row 0, where no stage before writes them. The last
+    # level's prediction writes T0 + E.
+    for j in range(n - 1):
         vj = tb.sizes[j]
-        nj = tb.sizes[j + 1] - vj
-        last = j == n - 1
-        if j > 0 and tb.u_nnz[j] > 0:
-            for r in range((vj + slots - 1) // slots):
-                row = r * slots + g // _LANES
-                ok = row < vj
-                plain, maps_sum = _update_part(work, tb, j, row, lane, ok, mapped)
-                s = lane_sum(plain)
-                m = lane_sum(maps_sum)
-                if ok and lane == 0:
-                    if not mapped:
-                        m = s
-                    work[0, row] = work[0, row] - m
-            grid_sync(counter)
-        count = nj
-        if last:
-            count = nj + vj            # the old vertices' T0 + E too
-        for r in range((count + threads - 1) // threads):
-            k = r * threads + g
-            if k < nj:
-                i = vj + k
-                x = work[0, i]
-                if mapped:
-                    x = tb.maps[i] * x
-                x = x + _predict(work, tb, j, k)
-                if last:
-                    dst[0, i] = x + tb.t0[i]
+        v1 = tb.sizes[j + 1]
+        p = j % 2
+        q = 1 - p
+        upd = tb.u_nnz[j + 1] > 0
+        for r in range((v1 + slots - 1) // slots):
+            i = r * slots + g // _LANES
+            ok = i < v1
+            part = wp.vec3(0.0)
+            if ok and i >= vj:
+                part = _predict_part(work, p, tb, j, i - vj, lane)
+            plain, maps_sum = _update_part(work, tb, j + 1, i, lane, ok and upd, mapped)
+            if mapped:
+                part = part - maps_sum
+            else:
+                part = part - plain
+            s = lane_sum(part)
+            if ok and lane == 0:
+                base = wp.vec3(0.0)
+                if i < vj:
+                    base = work[p, i]
                 else:
-                    work[0, i] = x
-            elif k < count:
-                i = k - nj
-                dst[0, i] = work[0, i] + tb.t0[i]
-        if not last:
-            grid_sync(counter)
+                    base = work[0, i]
+                    if mapped:
+                        base = tb.maps[i] * base
+                work[q, i] = base + s
+        grid_sync(counter)
+    j = n - 1
+    vj = tb.sizes[j]
+    nj = tb.sizes[j + 1] - vj
+    p = j % 2
+    for r in range((vn + threads - 1) // threads):
+        k = r * threads + g
+        if k < nj:
+            i = vj + k
+            x = work[0, i]
+            if mapped:
+                x = tb.maps[i] * x
+            dst[0, i] = x + _predict(work, p, tb, j, k) + tb.t0[i]
+        elif k < vn:
+            i = k - nj
+            dst[0, i] = work[p, i] + tb.t0[i]
 
 
 # Registers capped so that a block of MAX_BLOCK_DIM threads always launches (64K per SM): one block per

@@ -40,14 +40,15 @@ class PreviewGraphs:
     def run_host(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """One checked (v, 3) real host frame -> ``out`` (a checked (v, 3) float32 array) or a new (v, 3)
         float32 array, the caller's to keep (a new one every call); waits for the result."""
-        p = self.host()
+        p = self._cache.get("host") or self.host()
         np.copyto(p["h_in"], x, casting="unsafe")
         if self.device.is_cpu:
             for cmd in p["cmds"]:
                 cmd.launch()
         else:
-            wp.capture_launch(p["graph"])
-            wp.synchronize_stream(wp.get_stream(self.device))
+            stream = p["stream"]
+            wp.capture_launch(p["graph"], stream)
+            wp.synchronize_stream(stream)
         if out is None:
             return p["h_out"].copy()
         np.copyto(out, p["h_out"])
@@ -115,6 +116,8 @@ class PreviewGraphs:
                 self.enqueue(d_in, d_out, None)
                 wp.copy(h_out, d_out)
             p.update(d_in=d_in, d_out=d_out, graph=cap.graph, zero_copy=False)
+        if self.device.is_cuda:
+            p["stream"] = wp.get_stream(self.device)     # the stream it was captured on, replayed there
         self._cache["host"] = p
         return p
 

@@ -57,7 +57,7 @@ class GridPreview:
         vn = int(sizes[-1])
         self.blocks = check_int("blocks", blocks, 1, most)
         self.threads = self.blocks * block_dim
-        self.work = wp.zeros((1, vn), dtype=wp.vec3, device=device)
+        self.work = wp.zeros((2, vn), dtype=wp.vec3, device=device)      # two rows: see the kernel
         self.counter = wp.zeros(1, dtype=wp.uint64, device=device)
         wp.load_module(self.kernel.module, device=device)
 

@@ -18,8 +18,8 @@ from .tables import retarget_tables, vec3_table
 # How a preview frame runs per device kind (WarpRetargetPipeline.preview_form): "fused" (one frame per
 # block; on CUDA one block), "split" (CUDA: the multi-launch kernels with the update rows over several
 # lanes), "grid" (CUDA: every stage in one launch over many blocks, grid barriers between) or "multi".
-# Measured on an H200 in one run, host in / host out (bench/fused.py): paper scale grid 69.9 us, split
-# 88.0, multi 110.2; production scale grid 362.9 us, split 381.3, multi 400.2.
+# Measured in one run each, host in / host out (bench/fused.py, bench/RESULTS.md): H200, paper scale
+# grid 54.3 us, split 89.3, multi 108.2; production scale grid 364 us, split 398, multi 436.
 PREVIEW_FORM = {"cpu": "fused", "cuda": "grid"}
 
 
@@ -86,6 +86,7 @@ class WarpRetargetPipeline(_Runner):
         self._fused_tables = None
         self._grid = None
         self._pinned_last = None        # (frame, out, pinned views) of the last pinned preview
+        self._frame_shape = (vn, 3)
         if self.fused is not None:
             self._fused_tables = fused_tables(self.prediction, self.update, self.sizes, self.maps, self.map_details,
                                               self.source_neutral, self.target_neutral, self.device)
@@ -204,6 +205,8 @@ class WarpRetargetPipeline(_Runner):
             per buffer pair, kept for the last few pairs).
 
         Host frames wait for the result; device frames do not."""
+        if out is None and type(frame) is np.ndarray and frame.dtype == np.float32 and frame.shape == self._frame_shape:
+            return self._preview.run_host(frame)             # the common case, its checks in one line
         last = self._pinned_last
         if last is not None and frame is last[0] and out is last[1]:    # the same pinned pair again
             self._preview.run_pinned(last[2], last[3])
