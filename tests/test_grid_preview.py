@@ -133,3 +133,20 @@ def test_preview_into_out(tables, device):  # noqa: F811
         p.preview(S[0], out=np.empty((v, 3), np.float64))
     with pytest.raises(ValueError, match="out must be"):
         p.preview(S[0], out=np.empty((v + 1, 3), np.float32))
+
+
+@pytest.mark.parametrize("sizes", [[10, 20], [97, 354, 1342, 5214], [97, 354, 1342, 5214, 20542, 81534]])
+@pytest.mark.parametrize("sms", [1, 16, 132])
+def test_default_launch_covers_the_widest_stage(sizes, sms):
+    """The default launch: at most one block per SM, a multiple of 32 threads per block in [64, 512],
+    a thread for every row of the widest stage where the SMs allow it, and no fewer threads per block
+    than that needs."""
+    from warpwave.kernels.preview import MAX_BLOCK_DIM
+    from warpwave.warp_bridge.grid import MIN_BLOCK_DIM, default_launch, widest_stage
+
+    bd, blocks = default_launch(sizes, sms)
+    widest = widest_stage(sizes)
+    assert bd % 32 == 0 and MIN_BLOCK_DIM <= bd <= MAX_BLOCK_DIM and 1 <= blocks <= sms
+    assert blocks * bd >= min(widest, sms * MAX_BLOCK_DIM)
+    if bd > MIN_BLOCK_DIM:
+        assert (bd - 32) * sms < widest

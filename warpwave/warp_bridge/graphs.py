@@ -9,11 +9,11 @@ commands) and replayed, which skips the per-launch argument packing.
 Where the launches read their input once and write their output once (``direct_host``: the grid
 preview, :mod:`warpwave.kernels.preview`), a host frame's graph has no copies at all: the kernel reads
 the pinned input and writes the pinned output in place over the bus (CUDA maps pinned memory into the
-device's address space at the same address), which saves the two copy nodes' latency
-(measured on an H200, paper scale: 59.7 against 68.4 us host in / host out; production scale 325 against
-335 us). The two host copies of a frame (caller -> pinned,
-pinned -> result) stay on the calling thread: split over a pool's threads they measured twice as slow
-at production scale (waking the threads costs more than the copy of 1 MB).
+device's address space at the same address), which saves the two copy nodes' latency (measured on an
+H200, paper scale: 59.7 against 68.4 us host in / host out; production scale 325 against 335 us). The
+two host copies of a frame (caller -> pinned, pinned -> result) stay on the calling thread: split over
+a pool's threads they measured twice as slow at production scale (waking the threads costs more than
+the copy of 1 MB). A pinned frame into a pinned result (:meth:`PreviewGraphs.run_pinned`) has neither.
 """
 from __future__ import annotations
 
@@ -30,7 +30,8 @@ class PreviewGraphs:
     # CUDA, ``direct_host``: host frames read and written by the kernel in pinned memory, no copy nodes.
     # False: the graph of copy in, launches, copy out (the A/B of tools/probe_host_paths.py).
     zero_copy = True
-    # Graphs kept for pinned frame / pinned result pairs (:meth:`run_pinned`), most recent first.
+    # Graphs kept for pinned frame / pinned result pairs (:meth:`run_pinned`); the least recently used
+    # pair's graph goes first.
     PINNED_GRAPHS = 4
 
     def __init__(self, device, v: int, enqueue, direct_host: bool = False):
@@ -68,8 +69,8 @@ class PreviewGraphs:
             while len(pairs) >= self.PINNED_GRAPHS:
                 pairs.pop(next(iter(pairs)))
         pairs[key] = entry                      # most recent last
-        wp.capture_launch(entry["graph"])
-        wp.synchronize_stream(wp.get_stream(self.device))
+        wp.capture_launch(entry["graph"], entry["stream"])
+        wp.synchronize_stream(entry["stream"])
         return dst
 
     def _pinned_graph(self, src: wp.array, dst: wp.array) -> dict:
@@ -85,7 +86,7 @@ class PreviewGraphs:
                 wp.copy(p["d_in"], src)
                 self.enqueue(p["d_in"], p["d_out"], None)
                 wp.copy(dst, p["d_out"])
-        return {"graph": cap.graph, "arrays": (src, dst)}
+        return {"graph": cap.graph, "arrays": (src, dst), "stream": wp.get_stream(self.device)}
 
     def host(self) -> dict:
         """Host buffers (pinned on CUDA) with (v, 3) NumPy views; cpu: the recorded launches; CUDA: the

@@ -1,5 +1,5 @@
 """The CUDA preview form ``"grid"``: one frame in one launch over many blocks with grid barriers
-(:mod:`warpwave.kernels.preview`). Its state per pipeline: the all-level tables, a work row and the
+(:mod:`warpwave.kernels.preview`). Its state per pipeline: the all-level tables, two work rows and the
 barrier counter."""
 from __future__ import annotations
 
@@ -10,17 +10,26 @@ from .launch import kernel_inputs
 
 # Threads per block of the grid preview: by default the fewest (a multiple of 32, at least
 # MIN_BLOCK_DIM) that give its widest stage a thread per row on at most one block per SM, so the rows
-# spread over every SM. Measured on an H200 (bench/fused.py, paper scale, host in / host out): 84 x 128
-# 69.9 us, 42 x 256 73.5 us, 21 x 512 81.2 us; at production scale 132 x 512 362.9 us, 132 x 256 366.6
-# us, 132 x 128 398.2 us.
+# spread over every SM. Measured on an H100 (bench/fused.py in tools/gpu_verify.sh, host in / host
+# out, before the synthesis took one stage per level): paper scale 84 x 128 61.0 us, 112 x 96 (the
+# default) 62.0-65.9, 42 x 256 63.7, 21 x 512 69.0; production scale 132 x 512 (the default)
+# 327.7-345.7 us, 132 x 256 334.9, 132 x 128 367.5-373.3.
 MIN_BLOCK_DIM = 64
+
+
+def widest_stage(sizes) -> int:
+    """Threads the widest stage of the grid preview takes: the last (a thread per vertex) or the finest
+    update (``LANES`` per row)."""
+    from ..kernels import preview as KP
+
+    return max(int(sizes[-1]), int(sizes[-2]) * KP.LANES)
 
 
 def default_launch(sizes, sm_count: int) -> tuple[int, int]:
     """(block_dim, blocks) of the grid preview for a hierarchy of ``sizes`` on ``sm_count`` SMs."""
     from ..kernels import preview as KP
 
-    widest = max(int(sizes[-1]), int(sizes[-2]) * KP.LANES)     # the last stage, the finest update
+    widest = widest_stage(sizes)
     sms = max(1, int(sm_count))
     per_block = -(-widest // sms)
     block_dim = min(KP.MAX_BLOCK_DIM, max(MIN_BLOCK_DIM, -(-per_block // 32) * 32))
@@ -50,8 +59,7 @@ class GridPreview:
         if block_dim % 32:
             raise ValueError(f"block_dim must be a multiple of 32, got {block_dim}")
         if blocks is None:
-            widest = max(int(sizes[-1]), int(sizes[-2]) * KP.LANES)
-            blocks = auto_blocks if block_dim == auto_dim else min(most, -(-widest // block_dim))
+            blocks = auto_blocks if block_dim == auto_dim else min(most, -(-widest_stage(sizes) // block_dim))
         self.kernel = KP.preview_frame
         self.tables, self.device, self.block_dim = tables, device, block_dim
         vn = int(sizes[-1])
