@@ -38,6 +38,12 @@ class PreviewGraphs:
         self.device, self.v, self.enqueue, self.direct_host = device, v, enqueue, direct_host
         self._cache = {}
 
+    def zero_copy_here(self) -> bool:
+        """Whether host frames go to the launches in pinned memory itself: ``direct_host``,
+        :attr:`zero_copy`, and a device with unified addressing (pinned memory mapped at its host
+        address; every 64-bit Linux CUDA device has it)."""
+        return self.direct_host and self.zero_copy and self.device.is_cuda and bool(getattr(self.device, "is_uva", False))
+
     def run_host(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """One checked (v, 3) real host frame -> ``out`` (a checked (v, 3) float32 array) or a new (v, 3)
         float32 array, the caller's to keep (a new one every call); waits for the result."""
@@ -76,7 +82,7 @@ class PreviewGraphs:
     def _pinned_graph(self, src: wp.array, dst: wp.array) -> dict:
         """The captured graph of one pinned (src, dst) pair (it keeps both arrays alive)."""
         v = self.v
-        direct = self.direct_host and self.zero_copy
+        direct = self.zero_copy_here()
         p = None if direct else self.host()     # its device buffers (made before the capture)
         with wp.ScopedDevice(self.device), wp.ScopedCapture(device=self.device) as cap:
             if direct:
@@ -102,7 +108,7 @@ class PreviewGraphs:
         if self.device.is_cpu:
             p["cmds"] = []
             self.enqueue(h_in, h_out, p["cmds"])
-        elif self.direct_host and self.zero_copy:
+        elif self.zero_copy_here():
             # the pinned buffers as device arrays (the same addresses, reached over the bus)
             d_in = wp.array(ptr=h_in.ptr, shape=(1, v), dtype=wp.vec3, device=self.device)
             d_out = wp.array(ptr=h_out.ptr, shape=(1, v), dtype=wp.vec3, device=self.device)
