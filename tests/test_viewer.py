@@ -419,6 +419,9 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
             # 3. switching details mode (paused, mouth open) changes the rolled target, not the source
             page.get_by_role("button", name="Pause").click()
             page.get_by_role("button", name="Play").wait_for(timeout=10_000)
+            # the page shows Play before the server has the click on a loaded machine; a frame typed while
+            # it still plays is overtaken by the next one (a CI flake on 2 busy cores)
+            _wait(lambda: not viewer.stats()["playing"], 10, "the viewer to pause")
             _type_number(page, 0, RAMP_FRAMES - 24, lambda: viewer.stats()["time"] == RAMP_FRAMES - 24)
             drawn_before = viewer.stats()["frames_drawn"]
             time.sleep(0.5)
