@@ -14,7 +14,7 @@ from warpwave.kernels import fused as FK
 from warpwave.warp_bridge.fused import cuda_auto
 from warpwave.warp_backend import WarpRetargetPipeline, _choose_fused, resolve_device
 
-from test_warp_backend import _pipeline_case, assert_close, oracle_retarget, tables, tol  # noqa: F401
+from test_warp_backend import _oracle_case, _pipeline_case, assert_close, oracle_retarget, tables, tol  # noqa: F401
 
 _CUDA = wp.get_cuda_device_count() > 0
 
@@ -31,9 +31,7 @@ def _variants(dev: str):
 @pytest.mark.parametrize("local", [False, True], ids=["global", "local"])
 def test_fused_kernel_equals_oracle(tables, device, local):  # noqa: F811 (tables: the imported fixture)
     N, A, s = tables
-    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(21), local, frames=9)
-    ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
-    bound = tol(S - S0, S0, T0)
+    S, S0, T0, maps, k, ref, bound = _oracle_case(N, A, s, 21, local, 9)
     multi = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k, kernel="multi")
     assert multi.fused is None
     ref_multi = multi.retarget(S)

@@ -16,16 +16,14 @@ import warp as wp
 from warpwave.warp_backend import WarpRetargetPipeline
 from warpwave.warp_bridge.grid import GridPreview
 
-from test_warp_backend import (_pipeline_case, assert_close, ict_tables, oracle_retarget, tables,  # noqa: F401
-                               tol)
+from test_warp_backend import (_oracle_case, _pipeline_case, assert_close, ict_tables, oracle_retarget,  # noqa: F401
+                               tables, tol)
 
 
 @pytest.mark.parametrize("local", [False, True], ids=["global", "local"])
 def test_grid_preview_equals_oracle(tables, device, local):  # noqa: F811 (tables: the imported fixture)
     N, A, s = tables
-    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(31), local, frames=4)
-    ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
-    bound = tol(S - S0, S0, T0)
+    S, S0, T0, maps, k, ref, bound = _oracle_case(N, A, s, 31, local, 4)
     p = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k)
     p.preview_form = "grid"
     if p.device.is_cpu:

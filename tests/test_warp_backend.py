@@ -316,6 +316,14 @@ def _pipeline_case(N, A, s, rng, local: bool, frames=7):
     return S, S0, T0, maps, k
 
 
+def _oracle_case(N, A, s, seed: int, local: bool, frames: int):
+    """:func:`_pipeline_case` plus its float64 oracle and the float32 bound: (S, S0, T0, maps, k, ref,
+    bound)."""
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(seed), local, frames=frames)
+    ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
+    return S, S0, T0, maps, k, ref, tol(S - S0, S0, T0)
+
+
 @pytest.mark.parametrize("local", [False, True], ids=["global", "local"])
 def test_retarget_equals_oracle(tables, device, local):
     N, A, s = tables

@@ -45,7 +45,8 @@ def main(argv=None):
                     min_repeats=5, max_repeats=30)
         floor_s = a.frames * plan.vertices * 24 / bw
         print(json.dumps(dict(build=os.environ.get("BUILD", ""), shape=shape, frames=a.frames,
-                              ms=1e3 * m["median_s"], min_ms=1e3 * m["min_s"], fraction_of_floor=floor_s / m["median_s"],
+                              ms=1e3 * m["median_s"], min_ms=1e3 * m["min_s"],
+                              fraction_of_floor=floor_s / m["median_s"],
                               max_err=err, gpu=dev.name, copy_bandwidth_Bps=bw)))
 
 

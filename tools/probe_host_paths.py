@@ -154,9 +154,9 @@ def batch(wp, NumpyCuda, p, plan, frames: int, n_rounds: int, dev) -> list[dict]
 
 def preview(wp, PreviewGraphs, p, plan, calls: int, block: int, dev) -> list[dict]:
     """Preview host in / out of ``p``'s form: the graph's own copies against the pinned buffers read and
-    written in place (``PreviewGraphs.zero_copy``, where the form allows it); device in / out beside; each against the first bit for bit on
-    two frames in turn. A variant's graph is captured when it first runs, so each variant gets its own
-    preview state (the form set again)."""
+    written in place (``PreviewGraphs.zero_copy``, where the form allows it); device in / out beside;
+    each against the first bit for bit on two frames in turn. A variant's graph is captured when it
+    first runs, so each variant gets its own preview state (the form set again)."""
     one, two = plan.frames(2, start=7)
     variants = {"graph copies": dict(zero_copy=False), "as shipped (zero copy where the form allows)": {}}
     states = {}

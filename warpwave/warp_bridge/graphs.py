@@ -42,7 +42,8 @@ class PreviewGraphs:
         """Whether host frames go to the launches in pinned memory itself: ``direct_host``,
         :attr:`zero_copy`, and a device with unified addressing (pinned memory mapped at its host
         address; every 64-bit Linux CUDA device has it)."""
-        return self.direct_host and self.zero_copy and self.device.is_cuda and bool(getattr(self.device, "is_uva", False))
+        uva = bool(getattr(self.device, "is_uva", False))
+        return self.direct_host and self.zero_copy and self.device.is_cuda and uva
 
     def run_host(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """One checked (v, 3) real host frame -> ``out`` (a checked (v, 3) float32 array) or a new (v, 3)
