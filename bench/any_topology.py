@@ -34,6 +34,7 @@ if __package__ in (None, ""):
 sys.path.insert(0, str(ROOT / "tests"))          # the ground truth builder (conftest_correspond)
 
 from bench.quality import errors, pose_frames  # noqa: E402
+from bench.timing import command_line  # noqa: E402
 from warpwave.data import ict_face  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out"
@@ -147,8 +148,7 @@ def main(argv=None) -> int:
     print_table(rows)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"date": time.strftime("%Y-%m-%d"), "levels": a.levels, "command": "python -m bench.any_topology "
-            + " ".join(sys.argv[1:] if argv is None else argv)}
+    meta = {"date": time.strftime("%Y-%m-%d"), "levels": a.levels, "command": command_line("python -m bench.any_topology", argv)}
     out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"wrote {out}")
     return 0

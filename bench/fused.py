@@ -36,7 +36,7 @@ import numpy as np
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.timing import measure  # noqa: E402
+from bench.timing import command_line, measure  # noqa: E402
 
 _PERIODS = np.array([97.0, 61.0, 43.0, 29.0])      # bench.workloads' blend periods and phases
 _PHASES = np.array([0.0, 1.3, 2.1, 4.0])
@@ -229,7 +229,7 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
     sync = (lambda: wp.synchronize_device(device))
     res = init(dict(batch=[], preview=[], agreement=[], not_available=[], meta=dict(
         date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        command="python -m bench.fused " + " ".join(sys.argv[1:]), platform=platform.platform(),
+        command=command_line("python -m bench.fused"), platform=platform.platform(),
         gpu=dev.name if dev.is_cuda else None, device=str(dev),
         versions=dict(python=platform.python_version(), numpy=np.__version__, warp=wp.__version__))))
     bw = copy_bandwidth(device) if dev.is_cuda else None

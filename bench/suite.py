@@ -33,7 +33,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from . import paths as P
-from .timing import NotAvailable, cpu_ratio, measure
+from .timing import NotAvailable, command_line, cpu_ratio, measure
 
 _ROOT = Path(__file__).resolve().parents[1]
 
@@ -165,12 +165,8 @@ class Suite:
 
     def _meta(self) -> None:
         c = self.cfg
-        argv = list(sys.argv[1:])
-        for i, a in enumerate(argv[:-1]):
-            if a == "--out":
-                argv[i + 1] = "<out>"           # no machine paths in committed results
         meta = dict(date=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-                    command="python -m bench.run " + " ".join(argv), cpu=_cpu_name(),
+                    command=command_line("python -m bench.run"), cpu=_cpu_name(),
                     cpu_count=os.cpu_count(), platform=platform.platform(), git_commit=_git_commit(),
                     loadavg_start=list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
                     devices=c.devices, settings={k: v for k, v in vars(c).items()})

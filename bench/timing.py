@@ -1,8 +1,13 @@
 """Timing helpers: warm-up, then the median wall time over repeats, sized to a time budget."""
 from __future__ import annotations
 
+import os
 import statistics
+import sys
 import time
+from pathlib import Path
+
+_REPO = Path(__file__).resolve().parents[1]
 
 
 class NotAvailable(Exception):
@@ -43,3 +48,19 @@ def cpu_ratio(fn, repeats: int = 3) -> float:
     for _ in range(repeats):
         fn()
     return (time.process_time() - c0) / (time.perf_counter() - w0)
+
+
+def command_line(prog: str, argv=None) -> str:
+    """``prog`` and its arguments (default ``sys.argv[1:]``) as a results file records them, with no
+    machine paths: an absolute path inside the repository becomes relative to it, any other becomes
+    ``<name>`` after its option (``--out /root/x`` -> ``--out <out>``; ``<path>`` without one)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    for i, a in enumerate(args):
+        if not os.path.isabs(a):
+            continue
+        try:
+            args[i] = str(Path(a).resolve().relative_to(_REPO))
+        except ValueError:
+            prev = args[i - 1] if i > 0 else ""
+            args[i] = f"<{prev.lstrip('-')}>" if prev.startswith("--") else "<path>"
+    return " ".join([prog] + args)

@@ -69,3 +69,16 @@ def test_script_entry_point():
                           text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert "--device" in proc.stdout
+
+
+def test_command_line_records_no_machine_paths():
+    """bench/timing.py::command_line: a results file's command has repository paths relative and any other
+    absolute path replaced by its option's name."""
+    from pathlib import Path
+
+    from bench.timing import command_line
+
+    repo = Path(__file__).resolve().parents[1]
+    got = command_line("python -m bench.fused", ["--plans", "/tmp/x/plans", "--out", str(repo / "bench" / "out"),
+                                                 "--only", "paper", "/var/tmp/y", "rel/z"])
+    assert got == "python -m bench.fused --plans <plans> --out bench/out --only paper <path> rel/z"

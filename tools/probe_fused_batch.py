@@ -7,7 +7,6 @@ Usage: python tools/probe_fused_batch.py PLANS_DIR [--frames 100000] [--shapes 3
 """
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -24,6 +23,7 @@ def main(argv=None):
     ap.add_argument("plans", type=Path)
     ap.add_argument("--frames", type=int, default=100000)
     ap.add_argument("--shapes", nargs="+", default=["3x512", "2x512", "1x512"])
+    ap.add_argument("--label", default="", help="names the build in the output (an A/B of two builds)")
     a = ap.parse_args(argv)
     wp.init()
     dev = wp.get_device("cuda:0")
@@ -44,7 +44,7 @@ def main(argv=None):
         m = measure(lambda: p._enqueue(x, y, None), sync=lambda: wp.synchronize_device(dev), budget_s=1.0,
                     min_repeats=5, max_repeats=30)
         floor_s = a.frames * plan.vertices * 24 / bw
-        print(json.dumps(dict(build=os.environ.get("BUILD", ""), shape=shape, frames=a.frames,
+        print(json.dumps(dict(build=a.label, shape=shape, frames=a.frames,
                               ms=1e3 * m["median_s"], min_ms=1e3 * m["min_s"],
                               fraction_of_floor=floor_s / m["median_s"],
                               max_err=err, gpu=dev.name, copy_bandwidth_Bps=bw)))

@@ -32,7 +32,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.fused import Plan  # noqa: E402
-from bench.timing import measure  # noqa: E402
+from bench.timing import command_line, measure  # noqa: E402
 
 
 @contextlib.contextmanager
@@ -230,7 +230,7 @@ def main(argv=None) -> int:
     dev = wp.get_device(a.device)
     if not dev.is_cuda:         # the switches do nothing on cpu: a dry run of the probe itself
         print(f"{dev} is not a CUDA device: a dry run (the old and new paths are the same here)")
-    res = dict(meta=dict(date=time.strftime("%Y-%m-%dT%H:%M:%S%z"), command=" ".join(sys.argv), gpu=dev.name,
+    res = dict(meta=dict(date=time.strftime("%Y-%m-%dT%H:%M:%S%z"), command=command_line("python tools/probe_host_paths.py"), gpu=dev.name,
                          warp=wp.__version__, numpy=np.__version__,
                          defaults=dict(copy_threads=NumpyCuda.copy_threads,
                                        overlap_host_copies=NumpyCuda.overlap_host_copies,

@@ -19,15 +19,10 @@ try:        # the fused kernels need Warp's tile API (tile_scatter_masked, block
 except (AttributeError, TypeError, ImportError):      # pragma: no cover - depends on the Warp version
     FK = None
 
-# The tables the CUDA form reads: sliced ELL ("slice", the default) or CSR ("csr", kept to time the two
-# on one card). A form with one lane per frame (48721ab) measured slower on an H200 and was removed.
-LAYOUTS = ("slice", "csr")
-
-
-def max_block_dim(frames_per_block: int, layout: str) -> int:
-    """Most threads per block of the CUDA form (its registers are capped to fit); the same for both
-    table layouts."""
-    return FK.MAX_BLOCK_DIM[frames_per_block]
+# The tables the CUDA form reads (the kernel module's list): sliced ELL ("slice", the default) or CSR
+# ("csr", kept to time the two on one card). A form with one lane per frame (48721ab) measured slower on
+# an H200 and was removed.
+LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "csr")
 
 
 def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, device) -> "FK.FusedTables":
@@ -117,8 +112,9 @@ class FusedChoice:
         return row
 
     def __repr__(self) -> str:
+        layout = f", layout={self.layout}" if self.capacity != "cpu" and self.layout != "slice" else ""
         return (f"fused(capacity={self.capacity}, frames_per_block={self.frames_per_block}, "
-                f"block_dim={self.block_dim}" + (f", layout={self.layout})" if self.capacity != "cpu" and self.layout != "slice" else ")"))
+                f"block_dim={self.block_dim}{layout})")
 
 
 def choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim, layout: str | None = None
@@ -148,21 +144,20 @@ def choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim, layo
     if kernel == "auto" and cuda_auto() == "multi":
         return None
     limit = int(device.max_shared_memory_per_block)
-    if frames_per_block is not None and bd > max_block_dim(frames_per_block, layout):
-        raise ValueError(f"block_dim must be at most {max_block_dim(frames_per_block, layout)} with "
+    if frames_per_block is not None and bd > FK.MAX_BLOCK_DIM[frames_per_block]:
+        raise ValueError(f"block_dim must be at most {FK.MAX_BLOCK_DIM[frames_per_block]} with "
                          f"frames_per_block={frames_per_block} on CUDA, got {bd}")
     caps = [c for c in FK.CAPACITIES if c >= vn]
     tries = [frames_per_block] if frames_per_block is not None else list(range(fpb_default, 0, -1))
     for fpb in tries:
         if caps and FK.tile_bytes(caps[0], fpb) <= limit:
-            return FusedChoice(caps[0], fpb, int(min(bd, max_block_dim(fpb, layout))), layout)
+            return FusedChoice(caps[0], fpb, int(min(bd, FK.MAX_BLOCK_DIM[fpb])), layout)
     if kernel == "fused":
         fpb = tries[-1]
         raise ValueError(f"the fused kernel does not fit: {vn} vertices x {fpb} frames x 12 B of shared memory "
                          f"per block (tiles hold at most {FK.CAPACITIES[-1]} vertices; {device} allows {limit} B "
                          f"per block); use kernel='auto' or 'multi'")
     return None
-
 
 
 def enqueue_fused(fz: FusedChoice, tables, src, dst, device, record: list | None = None):
