@@ -14,7 +14,11 @@ faces flipped against the reference's own count, on the faces of ICT surface (a 
 hole fills have no reference; the faces flipped there are reported apart), and the roughness of the
 displacements against the reference's (:func:`roughness`, the largest difference between a vertex's
 displacement and its ring's mean: where a worst vertex is far off but the roughness is the
-reference's, the error is a smooth shift, not a spike).
+reference's, the error is a smooth shift, not a spike). The correspondence's floor (``floor_*``): the
+same two ratios for ICT's exact expression deltas sampled at the corresponded points (the target
+neutral plus ``source_map @ delta``), so a retarget that reproduced ICT's model perfectly still has the
+error of where the correspondence put each target vertex; where the floor is over the bound, the
+correspondence alone is.
 
 Prints a table and writes ``bench/out/any_topology.json``. Needs the ``test`` extra (gpytoolbox).
 """
@@ -98,6 +102,8 @@ def study(remesh, identities=(0, 1, 2, 3), factor=2.0, variants=("open", "closed
             flips, ref_flips = flipped(tv, out, tf[real]), flipped(tv, ref, tf[real])
             flips_fill = flipped(tv, out, tf[~real])
             rough, rough_ref = roughness(tv, out, tf, ok), roughness(tv, ref, tf, ok)
+            floor = np.stack([tv + target.source_map @ d for d in delta])
+            fmean, fmx = errors(floor[:, ok], ref[:, ok], tv[ok])
             q = target.quality
             for p, pose in enumerate(names):
                 rows.append({
@@ -107,6 +113,7 @@ def study(remesh, identities=(0, 1, 2, 3), factor=2.0, variants=("open", "closed
                     "mean_ratio": float(mean[p] / bmean[p]), "max_ratio": float(mx[p] / bmx[p]),
                     "flipped": int(flips[p]), "flipped_ref": int(ref_flips[p]), "flipped_on_fills": int(flips_fill[p]),
                     "roughness": float(rough[p]), "roughness_ref": float(rough_ref[p]),
+                    "floor_mean_ratio": float(fmean[p] / bmean[p]), "floor_max_ratio": float(fmx[p] / bmx[p]),
                     "landmark_max_rel": float(q.landmark_max_rel), "correspondence_s": t2 - t1,
                     "build_target_s": t1 - t0})
             if progress:
@@ -116,18 +123,22 @@ def study(remesh, identities=(0, 1, 2, 3), factor=2.0, variants=("open", "closed
 
 def print_table(rows: list[dict]) -> None:
     print(f"{'target':<22} {'pose':<16} {'mean':>7} {'same':>7} {'ratio':>6} {'max':>7} {'same':>7} {'ratio':>6} "
-          f"{'flip':>5} {'ref':>4} {'fill':>4} {'rough':>6}")
+          f"{'flip':>5} {'ref':>4} {'fill':>4} {'rough':>6} {'floor':>11}")
     for r in rows:
         tag = f"id{r['identity']:03d} x{r['factor']:g} {r['variant']} ({r['target_vertices']})"
         mark = lambda x: "*" if x > BOUND else " "   # noqa: E731
         print(f"{tag:<22} {r['pose']:<16} {r['rel_mean']:>7.4f} {r['same_rel_mean']:>7.4f} {r['mean_ratio']:>5.2f}"
               f"{mark(r['mean_ratio'])} {r['rel_max']:>7.4f} {r['same_rel_max']:>7.4f} {r['max_ratio']:>5.2f}"
               f"{mark(r['max_ratio'])} {r['flipped']:>5d} {r['flipped_ref']:>4d} {r['flipped_on_fills']:>4d} "
-              f"{r['roughness'] / r['roughness_ref']:>5.2f}x")
+              f"{r['roughness'] / r['roughness_ref']:>5.2f}x {r['floor_mean_ratio']:>5.2f}/{r['floor_max_ratio']:<5.2f}")
     within = sum(r["mean_ratio"] <= BOUND and r["max_ratio"] <= BOUND and r["flipped"] <= r["flipped_ref"]
                  for r in rows)
     print(f"* over the issue's {BOUND}x. Within the bound (mean, max and flips): {within} of {len(rows)} "
           "target-pose pairs.")
+    over = [r for r in rows if r["mean_ratio"] > BOUND or r["max_ratio"] > BOUND]
+    floor = sum(r["floor_mean_ratio"] > BOUND or r["floor_max_ratio"] > BOUND for r in over)
+    print(f"floor: mean/max ratio of ICT's own deltas at the corresponded points. Of the {len(over)} pairs over "
+          f"the bound, {floor} are over it on the floor too (the correspondence alone).")
 
 
 def main(argv=None) -> int:

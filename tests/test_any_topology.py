@@ -148,6 +148,7 @@ def test_other_identities(identity, variant, ict_remesh3):
         print(f"identity{identity:03d} {variant} {r['pose']}: mean x{r['mean_ratio']:.2f}, max x{r['max_ratio']:.2f}, "
               f"flipped {r['flipped']} (reference {r['flipped_ref']}), roughness x{rough:.2f}")
         assert np.isfinite(r["mean_ratio"]) and np.isfinite(r["max_ratio"])
+        assert 0 < r["floor_mean_ratio"] < np.inf and 0 < r["floor_max_ratio"] < np.inf, r
         assert r["mean_ratio"] <= (bounds["blink_mean"] if r["pose"] in lids else bounds["mean"]), r
         assert r["max_ratio"] <= bounds["max_ratio"], r
         assert r["flipped"] <= r["flipped_ref"] + bounds["extra_flips"], r
