@@ -12,7 +12,8 @@ the face data. The timing run then measures, each row with the reference timed b
 - batch, device-resident: the multi-launch kernels (``kernel="multi"``, the previous baseline) and
   the fused kernel for several (frames per block, threads per block), as frames/s and the fraction of
   the floor F x Vn x 24 B / bandwidth;
-- preview, one frame in a CUDA graph, host in / host out and device in / device out;
+- preview, one frame in a CUDA graph, host in / host out (a new output per call, the caller's ``out=``,
+  NumPy frames and outs page-locked in place, pinned frames) and device in / device out;
 - batch with host data: NumPy in / NumPy out (new output per call, and ``out=``), pinned in / pinned
   out, and the pinned H2D and D2H copies alone;
 - agreement: the fused kernel against the multi-launch kernels and against the float64 reference
@@ -339,6 +340,33 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                                            equal_to_batch=bool(np.array_equal(got, batch)),
                                            max_vs_batch=float(np.abs(got - batch).max())))
                 log(f"  preview host {name}: {1e6 * m['median_s']:.1f} us")
+                if p is auto:                     # NumPy in, into the caller's NumPy out= (reused every call)
+                    o_np = np.empty_like(got)
+                    m = measure(lambda: p.preview(one, out=o_np), budget_s=0.5, min_repeats=200, max_repeats=3000,
+                                warmup=3)
+                    res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
+                                               path=f"warp preview, numpy in / numpy out=, {name}", **m,
+                                               median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
+                                               equal_to_preview=bool(np.array_equal(o_np, got))))
+                    log(f"  preview numpy out= {name}: {1e6 * m['median_s']:.1f} us")
+                if dev.is_cuda and p is auto:     # NumPy frames and outs page-locked in place (register_host)
+                    anim = np.ascontiguousarray(np.broadcast_to(one, (16,) + one.shape), dtype=np.float32)
+                    outs = np.empty_like(anim)
+                    p.register_host = True
+                    turn = iter(range(1 << 62))
+                    for label, pick in (("one pair", lambda: 0), ("16 frames in turn", lambda: next(turn) % 16)):
+                        def step(pick=pick):
+                            i = pick()
+                            p.preview(anim[i], out=outs[i])
+                        m = measure(step, budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=20)
+                        res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
+                                                   path=f"warp preview, registered numpy in / out=, {label}, {name}",
+                                                   **m, median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
+                                                   direct="direct" in p._preview._cache,
+                                                   equal_to_preview=bool(all(np.array_equal(o, got) for o in outs))))
+                        log(f"  preview registered numpy, {label} {name}: {1e6 * m['median_s']:.1f} us")
+                    p.register_host = False
+                    del anim, outs
                 if dev.is_cuda and p is auto:     # pinned host frame into a pinned host result: no host copy
                     pin_in, pin_out = p.pinned_frames(1), p.pinned_frames(1)
                     pin_in.numpy()[0] = one
@@ -350,6 +378,14 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                                                median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
                                                equal_to_preview=bool(np.array_equal(fo.numpy(), got))))
                     log(f"  preview pinned {name}: {1e6 * m['median_s']:.1f} us")
+                    if p._preview.zero_copy_here():   # the same pinned pair by one relaunched command, no graph
+                        m = measure(lambda: p._preview.run_direct(fi.ptr, fo.ptr), budget_s=0.5, min_repeats=200,
+                                    max_repeats=3000, warmup=3)
+                        res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
+                                                   path=f"warp preview, pinned in / pinned out, direct launch, {name}",
+                                                   **m, median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
+                                                   equal_to_preview=bool(np.array_equal(fo.numpy(), got))))
+                        log(f"  preview pinned direct {name}: {1e6 * m['median_s']:.1f} us")
                 if dev.is_cuda:
                     od = wp.array(one, dtype=wp.vec3, device=device)
                     m = measure(lambda: p.preview(od), sync=sync, budget_s=0.5, min_repeats=200, max_repeats=3000,

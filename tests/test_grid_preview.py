@@ -133,6 +133,45 @@ def test_preview_into_out(tables, device):  # noqa: F811
         p.preview(S[0], out=np.empty((v + 1, 3), np.float32))
 
 
+def test_registered_numpy_preview(tables, device):  # noqa: F811
+    """``register_host``: a float32 NumPy frame into a NumPy out, each page-locked and mapped in place on
+    first use, previewed with no host copy (CUDA, grid form: ``PreviewGraphs.run_direct``, one recorded
+    launch relaunched with the pair's addresses, no graph): equal bit for bit to the staged preview, over
+    the frames of one registered animation (a new address every frame), a frame changed in place and a
+    frame that is not float32 (staged); each owner registered once and released when freed. cpu:
+    ``register_host`` stays False and the staged path runs."""
+    import gc
+
+    from warpwave.warp_bridge import register as R
+
+    N, A, s = tables
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(36), True, frames=5)
+    p = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k)
+    v = s[-1]
+    anim = S.astype(np.float32)
+    ref = [p.preview(anim[f]) for f in range(5)]          # staged: register_host off by default
+    assert R.device_pointer(anim) is None
+    p.register_host = True
+    one = np.empty((v, 3), np.float32)
+    if p.device.is_cpu:
+        assert not p.register_host
+        assert p.preview(anim[1], out=one) is one and np.array_equal(one, ref[1])
+        return
+    assert p.register_host and p.preview_form == "grid"
+    before = R.registered_count()
+    outs = np.empty((5, v, 3), np.float32)
+    for f in (0, 3, 4, 3):
+        assert p.preview(anim[f], out=outs[f]) is outs[f] and np.array_equal(outs[f], ref[f]), f
+    assert "direct" in p._preview._cache and "pinned" not in p._preview._cache
+    assert R.registered_count() == before + 2 and R.device_pointer(anim[1]) == R.device_pointer(anim) + anim[0].nbytes
+    anim[0] = anim[2]                                      # the same buffers, new contents
+    assert np.array_equal(p.preview(anim[0], out=outs[0]), ref[2])
+    assert p.preview(S[1], out=one) is one and np.array_equal(one, ref[1])     # float64: staged
+    del anim, outs
+    gc.collect()
+    assert R.registered_count() == before                  # (``one`` went staged: never registered)
+
+
 @pytest.mark.parametrize("sizes", [[10, 20], [97, 354, 1342, 5214], [97, 354, 1342, 5214, 20542, 81534]])
 @pytest.mark.parametrize("sms", [1, 16, 132])
 def test_default_launch_covers_the_widest_stage(sizes, sms):

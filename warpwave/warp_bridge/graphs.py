@@ -13,7 +13,9 @@ device's address space at the same address), which saves the two copy nodes' lat
 H200, paper scale: 59.7 against 68.4 us host in / host out; production scale 325 against 335 us). The
 two host copies of a frame (caller -> pinned, pinned -> result) stay on the calling thread: split over
 a pool's threads they measured twice as slow at production scale (waking the threads costs more than
-the copy of 1 MB). A pinned frame into a pinned result (:meth:`PreviewGraphs.run_pinned`) has neither.
+the copy of 1 MB). A pinned frame into a pinned result (:meth:`PreviewGraphs.run_pinned`) has neither,
+nor has a registered NumPy frame into a registered NumPy result (:meth:`PreviewGraphs.run_direct`: the
+grid form's one launch, relaunched with the two addresses, no graph).
 """
 from __future__ import annotations
 
@@ -79,6 +81,30 @@ class PreviewGraphs:
         wp.capture_launch(entry["graph"], entry["stream"])
         wp.synchronize_stream(entry["stream"])
         return dst
+
+    def run_direct(self, src_ptr: int, dst_ptr: int) -> None:
+        """(CUDA, :meth:`zero_copy_here`) One frame at device address ``src_ptr`` -> the result at
+        ``dst_ptr`` ((v,) vec3 each, host memory mapped into the device: a registered NumPy array), with
+        no graph and no copy: the launch (the grid form's one kernel) is recorded on the first call and
+        relaunched with the two addresses set, so every new pair of buffers costs no capture (a preview
+        loop over the frames of one registered animation). Waits for the result."""
+        d = self._cache.get("direct")
+        if d is None:
+            v, rec = self.v, []
+            src = wp.array(ptr=src_ptr, shape=(1, v), dtype=wp.vec3, device=self.device)
+            dst = wp.array(ptr=dst_ptr, shape=(1, v), dtype=wp.vec3, device=self.device)
+            with wp.ScopedDevice(self.device):
+                self.enqueue(src, dst, rec)
+            if len(rec) != 1:
+                raise RuntimeError(f"a direct preview needs one launch per frame, its form records {len(rec)}")
+            d = {"cmd": rec[0], "src": src.__ctype__(), "dst": dst.__ctype__(), "stream": wp.get_stream(self.device)}
+            # the command reads its two array arguments from these structs, so a new address is one store
+            d["cmd"].set_param_by_name_from_ctype("src", d["src"])
+            d["cmd"].set_param_by_name_from_ctype("dst", d["dst"])
+            self._cache["direct"] = d
+        d["src"].data, d["dst"].data = src_ptr, dst_ptr
+        d["cmd"].launch(d["stream"])
+        wp.synchronize_stream(d["stream"])
 
     def _pinned_graph(self, src: wp.array, dst: wp.array) -> dict:
         """The captured graph of one pinned (src, dst) pair (it keeps both arrays alive)."""

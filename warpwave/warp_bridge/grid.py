@@ -69,8 +69,12 @@ class GridPreview:
         self.counter = wp.zeros(1, dtype=wp.uint64, device=device)
         wp.load_module(self.kernel.module, device=device)
 
-    def enqueue(self, src, dst):
-        """Frame 0 of ``src`` (1, V_n) vec3 -> frame 0 of ``dst`` (1, V_n) on the device's current stream."""
-        wp.launch(self.kernel, dim=self.threads, block_dim=self.block_dim, device=self.device,
-                  inputs=kernel_inputs(self.kernel, src=src, dst=dst, work=self.work, tb=self.tables,
-                                       counter=self.counter, threads=self.threads))
+    def enqueue(self, src, dst, record: list | None = None):
+        """Frame 0 of ``src`` (1, V_n) vec3 -> frame 0 of ``dst`` (1, V_n) on the device's current stream;
+        ``record`` a list: the launch is appended to it as a ``wp.Launch`` instead (not run)."""
+        cmd = wp.launch(self.kernel, dim=self.threads, block_dim=self.block_dim, device=self.device,
+                        inputs=kernel_inputs(self.kernel, src=src, dst=dst, work=self.work, tb=self.tables,
+                                             counter=self.counter, threads=self.threads),
+                        record_cmd=record is not None)
+        if record is not None:
+            record.append(cmd)

@@ -6,7 +6,9 @@ is freed (a :func:`weakref.finalize` unregisters it first). Registration pins ev
 costs time per GiB (``tools/probe_host_register.py`` measures it), so it pays where the same arrays
 are passed again (a caller's ``out=``, a reused frame buffer). Arrays whose memory NumPy does not own
 (a view of a ``bytes`` object, a memory map), or a driver that refuses, are not registered: the caller
-then keeps the staging path.
+then keeps the staging path. The memory is also mapped into the device's address space where the
+driver allows it (:func:`device_pointer`), so a kernel can read and write it in place over the bus (the
+preview's grid form: ``WarpRetargetPipeline.preview``).
 """
 from __future__ import annotations
 
@@ -17,11 +19,13 @@ import weakref
 import numpy as np
 import warp as wp
 
-__all__ = ["register", "unregister", "registered_count"]
+__all__ = ["register", "unregister", "registered_count", "device_pointer"]
 
 _CU_MEMHOSTREGISTER_PORTABLE = 0x01
+_CU_MEMHOSTREGISTER_DEVICEMAP = 0x02
 _lock = threading.Lock()
-_registered: dict[int, int] = {}         # owner's data pointer -> bytes registered
+# owner's data pointer -> (bytes registered, its device address or None where it is not mapped)
+_registered: dict[int, tuple[int, int | None]] = {}
 _driver = None
 
 
@@ -33,6 +37,8 @@ def _cuda():
             lib = ctypes.CDLL("libcuda.so.1")
             lib.cuMemHostRegister_v2.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_uint]
             lib.cuMemHostUnregister.argtypes = [ctypes.c_void_p]
+            lib.cuMemHostGetDevicePointer_v2.argtypes = [ctypes.POINTER(ctypes.c_uint64), ctypes.c_void_p,
+                                                         ctypes.c_uint]
             _driver = lib
         except (OSError, AttributeError):
             _driver = False
@@ -62,14 +68,35 @@ def register(a: np.ndarray, device) -> bool:
     ptr, size = int(owner.ctypes.data), int(owner.nbytes)
     with _lock:
         if ptr in _registered:
-            return _registered[ptr] >= size
+            return _registered[ptr][0] >= size
         with wp.ScopedDevice(device):       # its context current on this thread
-            rc = lib.cuMemHostRegister_v2(ctypes.c_void_p(ptr), ctypes.c_size_t(size), _CU_MEMHOSTREGISTER_PORTABLE)
+            dptr = None
+            rc = lib.cuMemHostRegister_v2(ctypes.c_void_p(ptr), ctypes.c_size_t(size),
+                                          _CU_MEMHOSTREGISTER_PORTABLE | _CU_MEMHOSTREGISTER_DEVICEMAP)
+            if rc == 0:
+                out = ctypes.c_uint64(0)
+                if lib.cuMemHostGetDevicePointer_v2(ctypes.byref(out), ctypes.c_void_p(ptr), 0) == 0 and out.value:
+                    dptr = int(out.value)
+            else:                           # a driver that will not map it: page-locked for DMA alone
+                rc = lib.cuMemHostRegister_v2(ctypes.c_void_p(ptr), ctypes.c_size_t(size),
+                                              _CU_MEMHOSTREGISTER_PORTABLE)
         if rc != 0:
             return False
-        _registered[ptr] = size
+        _registered[ptr] = (size, dptr)
     weakref.finalize(owner, _unregister, lib, ptr)
     return True
+
+
+def device_pointer(a: np.ndarray) -> int | None:
+    """The device address of ``a``'s first element where its owner is registered and mapped (the same
+    memory, reached over the bus), else None."""
+    owner = _owner(a)
+    if owner is None:
+        return None
+    entry = _registered.get(int(owner.ctypes.data))
+    if entry is None or entry[1] is None:
+        return None
+    return entry[1] + (int(a.ctypes.data) - int(owner.ctypes.data))
 
 
 def unregister(a: np.ndarray) -> bool:

@@ -12,6 +12,7 @@ from .fused import (KERNEL_CHOICES, PREVIEW_BLOCK_DIM, FusedChoice, choose_fused
                     fused_tables)
 from .graphs import PreviewGraphs
 from .grid import GridPreview
+from .register import device_pointer, register
 from .runner import DEFAULT_MAX_CHUNK_BYTES, _Runner
 from .tables import retarget_tables, vec3_table
 
@@ -142,7 +143,7 @@ class WarpRetargetPipeline(_Runner):
         too). On cpu "split" and "grid" run the multi-launch kernels."""
         form = self.preview_form
         if form == "grid" and self.device.is_cuda:
-            self._grid_preview().enqueue(src, dst)
+            self._grid_preview().enqueue(src, dst, record)
         elif form == "fused" and self.fused is not None:
             self._enqueue_fused(src, dst, record, 0, self._preview_fused)
         elif form == "split" and self.device.is_cuda:
@@ -187,6 +188,21 @@ class WarpRetargetPipeline(_Runner):
         (frames, V_n, 3) float32 view."""
         return wp.empty((frames, self.num_vertices()), dtype=wp.vec3, device="cpu", pinned=self.device.is_cuda)
 
+    @property
+    def register_host(self) -> bool:
+        """CUDA: page-lock the caller's float32 C-contiguous NumPy arrays in place (:mod:`.register`, once per
+        array, until it is freed) instead of copying them through pinned staging buffers: ``retarget``'s
+        input and ``out=`` go by DMA, and a ``preview(frame, out=...)`` of two such arrays in the grid form
+        runs with no host copy (the kernel reads and writes them over the bus). Default
+        ``NumpyCuda.register_host`` (False: it keeps the caller's pages locked, which should be the
+        caller's choice). Always False on cpu, where there is nothing to register."""
+        return bool(getattr(self._arrays.host, "register_host", False))
+
+    @register_host.setter
+    def register_host(self, on: bool):
+        if self.device.is_cuda:
+            self._arrays.host.register_host = bool(on)
+
     # -- preview ----------------------------------------------------------------------------------
     def preview(self, frame, out=None):
         """One frame with minimal latency: preallocated buffers reused; on CUDA the launches are a CUDA
@@ -202,7 +218,9 @@ class WarpRetargetPipeline(_Runner):
             result into and return: a float32 C-contiguous (V_n, 3) NumPy array or warp cpu array (a
             device frame with ``out`` is a ValueError, as for ``retarget``). A pinned host frame with a
             pinned ``out`` (:meth:`pinned_frames` rows) on CUDA runs with no host copy at all (a graph
-            per buffer pair, kept for the last few pairs).
+            per buffer pair, kept for the last few pairs); so does a float32 NumPy frame with a NumPy
+            ``out`` where :attr:`register_host` is on and the form is "grid" (both page-locked in
+            place on first use; one launch per frame, no graph, so any number of frame buffers).
 
         Host frames wait for the result; device frames do not."""
         if out is None and type(frame) is np.ndarray and frame.dtype == np.float32 and frame.shape == self._frame_shape:
@@ -241,6 +259,21 @@ class WarpRetargetPipeline(_Runner):
             # a loop passes the same two arrays again: the next call skips their checks and views (they
             # stay valid after a change of preview form: the pinned graphs are keyed by address)
             self._pinned_last = (frame_in, out, pinned_in, pinned_out)
+        elif (mapped := self._registered_pair(x, dst[0], pinned_in is None and pinned_out is None)) is not None:
+            self._preview.run_direct(*mapped)
         else:
             self._preview.run_host(x, dst[0])
         return out
+
+    def _registered_pair(self, x: np.ndarray, out: np.ndarray, numpy_pair: bool):
+        """(frame, result) device addresses of a NumPy frame and out= page-locked and mapped in place
+        (:mod:`.register`), where the host adapter's ``register_host`` is on and the preview's kernel reads
+        and writes host memory itself (the grid form on CUDA): the preview then makes no host copy.
+        None otherwise (the staging copies)."""
+        if not (numpy_pair and self._preview.zero_copy_here() and self.register_host
+                and x.dtype == np.float32 and x.flags.c_contiguous):
+            return None
+        if not (register(x, self.device) and register(out, self.device)):
+            return None
+        px, po = device_pointer(x), device_pointer(out)
+        return None if px is None or po is None else (px, po)
