@@ -354,7 +354,8 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                     outs = np.empty_like(anim)
                     p.register_host = True
                     turn = iter(range(1 << 62))
-                    for label, pick in (("one pair", lambda: 0), ("16 frames in turn", lambda: next(turn) % 16)):
+                    cases = (("one pair", lambda: 0, 1), ("16 frames in turn", lambda: next(turn) % 16, 16))
+                    for label, pick, used in cases:
                         def step(pick=pick):
                             i = pick()
                             p.preview(anim[i], out=outs[i])
@@ -363,7 +364,8 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                                                    path=f"warp preview, registered numpy in / out=, {label}, {name}",
                                                    **m, median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
                                                    direct="direct" in p._preview._cache,
-                                                   equal_to_preview=bool(all(np.array_equal(o, got) for o in outs))))
+                                                   equal_to_preview=bool(all(np.array_equal(o, got)
+                                                                             for o in outs[:used]))))
                         log(f"  preview registered numpy, {label} {name}: {1e6 * m['median_s']:.1f} us")
                     p.register_host = False
                     del anim, outs

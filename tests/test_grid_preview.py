@@ -161,7 +161,8 @@ def test_registered_numpy_preview(tables, device):  # noqa: F811
     before = R.registered_count()
     outs = np.empty((5, v, 3), np.float32)
     for f in (0, 3, 4, 3):
-        assert p.preview(anim[f], out=outs[f]) is outs[f] and np.array_equal(outs[f], ref[f]), f
+        o = outs[f]
+        assert p.preview(anim[f], out=o) is o and np.array_equal(o, ref[f]), f
     assert "direct" in p._preview._cache and "pinned" not in p._preview._cache
     assert R.registered_count() == before + 2 and R.device_pointer(anim[1]) == R.device_pointer(anim) + anim[0].nbytes
     anim[0] = anim[2]                                      # the same buffers, new contents

@@ -26,6 +26,7 @@ _CU_MEMHOSTREGISTER_DEVICEMAP = 0x02
 _lock = threading.Lock()
 # owner's data pointer -> (bytes registered, its device address or None where it is not mapped)
 _registered: dict[int, tuple[int, int | None]] = {}
+_by_owner: dict[int, int] = {}           # id(owner) -> its data pointer, while it is registered
 _driver = None
 
 
@@ -52,10 +53,19 @@ def _owner(a: np.ndarray) -> np.ndarray | None:
     return a if a.base is None and a.flags.owndata else None
 
 
-def _unregister(lib, ptr: int) -> None:
+def _unregister(lib, ptr: int, key: int) -> None:
     with _lock:
+        _by_owner.pop(key, None)
         if _registered.pop(ptr, None) is not None:
             lib.cuMemHostUnregister(ctypes.c_void_p(ptr))
+
+
+def _known(owner: np.ndarray) -> int | None:
+    """The registered data pointer of ``owner`` without asking NumPy for it (``ndarray.ctypes`` costs
+    microseconds per call, a preview frame's budget), or None."""
+    ptr = _by_owner.get(id(owner))
+    entry = None if ptr is None else _registered.get(ptr)
+    return ptr if entry is not None and entry[0] == owner.nbytes else None
 
 
 def register(a: np.ndarray, device) -> bool:
@@ -65,6 +75,8 @@ def register(a: np.ndarray, device) -> bool:
     owner = _owner(a)
     if lib is None or owner is None or owner.nbytes == 0:
         return False
+    if _known(owner) is not None:
+        return True
     ptr, size = int(owner.ctypes.data), int(owner.nbytes)
     with _lock:
         if ptr in _registered:
@@ -83,20 +95,24 @@ def register(a: np.ndarray, device) -> bool:
         if rc != 0:
             return False
         _registered[ptr] = (size, dptr)
-    weakref.finalize(owner, _unregister, lib, ptr)
+        _by_owner[id(owner)] = ptr
+    weakref.finalize(owner, _unregister, lib, ptr, id(owner))
     return True
 
 
-def device_pointer(a: np.ndarray) -> int | None:
+def device_pointer(a: np.ndarray, device=None) -> int | None:
     """The device address of ``a``'s first element where its owner is registered and mapped (the same
-    memory, reached over the bus), else None."""
+    memory, reached over the bus), else None; with ``device``, ``a`` is registered first where it is not."""
     owner = _owner(a)
     if owner is None:
         return None
-    entry = _registered.get(int(owner.ctypes.data))
+    ptr = _known(owner)
+    if ptr is None and device is not None and register(a, device):
+        ptr = _known(owner)
+    entry = None if ptr is None else _registered.get(ptr)
     if entry is None or entry[1] is None:
         return None
-    return entry[1] + (int(a.ctypes.data) - int(owner.ctypes.data))
+    return entry[1] if a is owner else entry[1] + (int(a.ctypes.data) - ptr)
 
 
 def unregister(a: np.ndarray) -> bool:
@@ -107,7 +123,7 @@ def unregister(a: np.ndarray) -> bool:
     ptr = int(owner.ctypes.data)
     with _lock:
         was = ptr in _registered
-    _unregister(lib, ptr)
+    _unregister(lib, ptr, id(owner))
     return was
 
 

@@ -12,7 +12,7 @@ from .fused import (KERNEL_CHOICES, PREVIEW_BLOCK_DIM, FusedChoice, choose_fused
                     fused_tables)
 from .graphs import PreviewGraphs
 from .grid import GridPreview
-from .register import device_pointer, register
+from .register import device_pointer
 from .runner import DEFAULT_MAX_CHUNK_BYTES, _Runner
 from .tables import retarget_tables, vec3_table
 
@@ -273,7 +273,6 @@ class WarpRetargetPipeline(_Runner):
         if not (numpy_pair and self._preview.zero_copy_here() and self.register_host
                 and x.dtype == np.float32 and x.flags.c_contiguous):
             return None
-        if not (register(x, self.device) and register(out, self.device)):
-            return None
-        px, po = device_pointer(x), device_pointer(out)
-        return None if px is None or po is None else (px, po)
+        px = device_pointer(x, self.device)
+        po = None if px is None else device_pointer(out, self.device)
+        return None if po is None else (px, po)
