@@ -168,7 +168,7 @@ def test_registered_numpy_preview(tables, device):  # noqa: F811
     anim[0] = anim[2]                                      # the same buffers, new contents
     assert np.array_equal(p.preview(anim[0], out=outs[0]), ref[2])
     assert p.preview(S[1], out=one) is one and np.array_equal(one, ref[1])     # float64: staged
-    del anim, outs
+    del anim, outs, o                                       # (o: a view of outs)
     gc.collect()
     assert R.registered_count() == before                  # (``one`` went staged: never registered)
 
