@@ -113,11 +113,37 @@ def test_own_rims_matched_rim_to_rim(ict, retri_identity, retri_identity_closed,
     assert err.max() < 0.1 and err.mean() < 0.03
 
 
+def test_tight_mouth_rim_split(ict, ict_remesh3):
+    """A mouth whose inner lip contour nearly closes (identity002 as it is, factor 1: the inner contour's
+    two middle landmarks lie 0.8 mm apart on ICT's neutral) still has its rim split into the upper and
+    the lower arc (rims.py: the arc whose inner neighbours lie higher, towards the outer lip's middle) and
+    matched rim to rim: every inner-rim vertex of the target is matched, and reached fully. The earlier
+    split (nearer the upper or the lower middle landmark) left this mouth to the closest point (on
+    identity003 its corner vertices 4.2-4.3 mm off): 84 of its 158 rim vertices were matched. Source points
+    against the ground truth, measured: mean 0.012 cm, largest 0.068 cm; bounds as for 2x identity000
+    (test_own_rims_matched_rim_to_rim): 0.1 cm, a fifth of the target's 0.5 cm edges, and 0.03 cm."""
+    from conftest_correspond import retriangulated_identity
+    from warpwave.mesh import MeshTopology
+
+    v, f = ict["neutral"], ict["faces"]
+    truth = retriangulated_identity({"neutral": v, "faces": f, "identity002": ict_face("identity002")[0]},
+                                    identity="identity002", factor=1.0)
+    t = ict_remesh3.transfer(truth["vertices"], truth["faces"], truth["landmarks"])
+    rim = np.concatenate(MeshTopology.from_faces(truth["faces"]).inner_loops)
+    assert t.quality.rim_matched == len(rim)
+    assert np.allclose(np.asarray(t.source_map[rim].sum(axis=1)).ravel(), 1.0)
+    err = np.linalg.norm(t.source_map[rim] @ v - gt_points(truth, f, v)[rim], axis=1)
+    print(f"identity002 x1 inner-rim vertices: source point off the ground truth mean {err.mean():.4f}, "
+          f"max {err.max():.4f} cm")
+    assert err.max() < 0.1 and err.mean() < 0.03
+
+
 # Figures on the other bundled identities (bench/any_topology.py: the same ground truth at 2x, the 12
 # poses of bench/quality.py), measured, open variant: identity001 mean ratio 1.00-1.45 outside the
 # lids, blink 2.61x, worst vertex up to 9.4x (surprise), 1 face flipped more than the reference
-# (pucker, frown, crying); identity002 1.17-1.78 (crying), blink 1.17x, worst vertex 3.6x, 4 more
-# flipped (pucker); identity003 1.10-1.42, blink 3.88x, worst vertex 10.2x (blink, smile_L), 1 more
+# (pucker, frown, crying); identity002 1.14-1.68 (crying), blink 1.08x, worst vertex 3.6x, none flipped
+# more (4 at pucker while its mouth rim's split was left undecided, before rims.py compared the arcs'
+# heights); identity003 1.10-1.42, blink 3.88x, worst vertex 10.2x (blink, smile_L), 1 more
 # flipped (pucker). Their worst vertices outside the lids sit at the mouth corners, where a target
 # vertex 0.5 mm from its ground-truth point can be on the other lip (the jaw's displacement jumps by
 # 1-2 cm across the commissure); the displacements stay as smooth as the reference's there (roughness,
@@ -129,7 +155,7 @@ def test_own_rims_matched_rim_to_rim(ict, retri_identity, retri_identity_closed,
 # and closed 003); the rest are regression bounds with a margin over the figures.
 OTHER_IDENTITY_BOUNDS = {
     (1, "open"): dict(mean=1.5, blink_mean=3.0, max_ratio=12.0, extra_flips=2, roughness=1.5),
-    (2, "open"): dict(mean=2.0, blink_mean=1.5, max_ratio=5.0, extra_flips=6, roughness=1.5),
+    (2, "open"): dict(mean=2.0, blink_mean=1.5, max_ratio=5.0, extra_flips=1, roughness=1.5),
     (3, "open"): dict(mean=1.5, blink_mean=4.5, max_ratio=12.0, extra_flips=2, roughness=1.5),
     (3, "closed"): dict(mean=1.5, blink_mean=4.5, max_ratio=30.0, extra_flips=0, roughness=2.0),
 }

@@ -69,7 +69,9 @@ def main(argv=None) -> int:
             out = FaceRetargeter(rm, target).retarget(frames[p:p + 1])[0]
             ref = gt_points(truth, f, truth["identity"] + frames[p] - v)
             err = np.where(ok, np.linalg.norm(out - ref, axis=1), 0.0)
-            ours = target.source_map @ v
+            # the corresponded point on the neutral (source_map's rows sum to the vertex's reach)
+            rows_sum = np.asarray(target.source_map.sum(axis=1)).ravel()
+            ours = (target.source_map @ v) / np.where(rows_sum > 0, rows_sum, 1.0)[:, None]
             oface = neutral_q.closest(ours)[0]
             t_topo = MeshTopology.from_faces(tf, len(tv))
             t_adj = edge_adjacency(t_topo.edges, len(tv)).tocsr()

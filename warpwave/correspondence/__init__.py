@@ -182,8 +182,13 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     tface[ids], tbary[ids] = rface, rbary
     tdist[ids] = np.linalg.norm(np.einsum("nk,nkd->nd", rbary, vertices_out[ff[rface]]) - p_skin[ids], axis=1)
     info["rim_matched"] = int(ids.size)
+    rim_ids = ids
     d0, width = blend_start * target.diagonal, blend_width * target.diagonal
     reach_skin = reach_weight(tdist, d0, width)
+    # A rim matched rim to rim is reached by construction, however far the fitted fine rim lies from it
+    # (re-triangulated identity003 as it is, factor 1: its mouth corners' rim vertices 1-2 mm from their
+    # fine rim points, reach 0.973-0.98, so 2-3% of the jaw's 2 cm lost there).
+    reach_skin[rim_ids] = 1.0
     reach = np.zeros(len(target.vertices))
     reach[skin_ids] = reach_skin
     T = bary_rows(tface, tbary, ff, len(x_src), reach_skin, rows=skin_ids, nrows=len(target.vertices))

@@ -4,10 +4,10 @@ The closest point on the fitted fine mesh lets a target rim vertex slide along t
 the re-triangulated 2x identity003, open variant, jaw open: a mouth-rim vertex 2 mm from the corner
 put one fine rim vertex along, 0.49 cm off against the same-topology result's 0.011). Each rim both
 faces have (found by its corner landmarks) is split at its two corners into the upper and the lower arc
-(the arc whose inner neighbours lie nearer the upper landmarks); a target rim vertex goes to the
-source fine rim point at the same normalised arc length on the same arc, the source side measured in
-source space, the arc-length fraction between corners mapped piecewise linearly through the other
-landmarks of the contour projected on their arc (those out of order are ignored)::
+(the arc whose inner neighbours lie higher, towards :data:`SIDE_LANDMARKS`); a target rim
+vertex goes to the source fine rim point at the same normalised arc length on the same arc, the source
+side measured in source space, the arc-length fraction between corners mapped piecewise linearly
+through the other landmarks of the contour projected on their arc (those out of order are ignored)::
 
     target rim   A +---+---+---+---+ B      s = arc length from A / arc length A..B (upper arc)
     source rim   A o-o-o-o-o-o-o-o-o B      the point at the same s (fine vertices o, in source space)
@@ -22,7 +22,7 @@ import numpy as np
 from ..mesh import edge_adjacency
 from .contours import _arc, _segments
 
-__all__ = ["RIM_GROUPS", "rim_points_on_fine"]
+__all__ = ["RIM_GROUPS", "SIDE_LANDMARKS", "rim_points_on_fine"]
 
 # name: (corner A, corner B, upper arc's landmarks A -> B, lower arc's landmarks A -> B)
 RIM_GROUPS = {
@@ -34,6 +34,19 @@ RIM_GROUPS = {
     "eye_left": ("mp68_42", "mp68_45", ("mp68_42_43", "mp68_43", "mp68_43_44", "mp68_44", "mp68_44_45"),
                  ("mp68_47_42", "mp68_47", "mp68_46_47", "mp68_46", "mp68_45_46")),
 }
+# Landmarks that tell a rim's two arcs apart: the upper arc is the one whose inner neighbours lie
+# higher on average, "up" from the second set's centroid to the first's; the split is taken where the
+# two arcs' mean heights differ by more than RIM_SIDE_MARGIN of the two centroids' distance (else the
+# rim is left to the closest point). For the mouth the outer lip's middle: its inner contour's two middle
+# landmarks lie 0.8 mm apart on ICT's neutral. A group not listed, or a target without these landmarks,
+# uses its contours' middle landmarks. Measured on the re-triangulated identities 000 and 003 (2x and as
+# they are) and the ICT remesh: the arcs' heights differ by 0.24-0.71 cm, 13-62% of that distance, and
+# give the split of the earlier rule (the arc whose inner neighbours lie nearer the upper middle
+# landmark) wherever that one was decided; on identity002 and 003 as they are (factor 1) the earlier
+# rule left the mouth undecided, so its rim went to the closest point and the corner vertices came
+# 4.2-4.3 mm off.
+RIM_SIDE_MARGIN = 0.05
+SIDE_LANDMARKS = {"mouth": (("mp68_50", "mp68_51", "mp68_52"), ("mp68_56", "mp68_57", "mp68_58"))}
 # A loop is a group's rim when both corner landmarks lie within this fraction of their distance of it.
 RIM_REACH = 0.5
 
@@ -50,7 +63,7 @@ class _Rim:
 
     def __init__(self, loop, x, a, b, upper, lower, nbrs):
         """loop (n,) vertex ids of x (V, 3); a, b (3,): the corner landmarks; upper, lower (K, 3): the
-        contours' landmarks; nbrs: (V, V) CSR edge adjacency."""
+        landmarks that tell the arcs apart (:data:`SIDE_LANDMARKS`); nbrs: (V, V) CSR edge adjacency."""
         self.loop, self.x = loop, x[loop]
         self.arc = _arc(self.x)
         L = self.arc[-1]
@@ -66,11 +79,16 @@ class _Rim:
         total = np.zeros((len(loop), 3))
         np.add.at(total, ring.row[off], x[ring.col[off]])
         inside = np.where(count > 0, total / np.maximum(count, 1), self.x)
-        gap = (np.linalg.norm(inside[:, None] - upper[None], axis=2).min(axis=1)
-               - np.linalg.norm(inside[:, None] - lower[None], axis=2).min(axis=1))
+        # the upper arc is the one whose inner neighbours lie higher, towards the upper landmarks (the
+        # two arcs compared, not each against the rim: a rim that rolls into the mouth or the socket,
+        # as ICT's do, lies above its own inner neighbours on the upper arc)
+        up = upper.mean(axis=0) - lower.mean(axis=0)
+        sep = float(np.linalg.norm(up))
+        height = inside @ (up / max(sep, 1e-300))
         fwd = np.mod(self.arc[:-1] - self.ua, L) < self.fw
-        self.ok = fwd.any() and (~fwd).any() and np.sign(gap[fwd].mean()) != np.sign(gap[~fwd].mean())
-        self.upper_forward = bool(self.ok and gap[fwd].mean() < 0)
+        diff = height[fwd].mean() - height[~fwd].mean() if fwd.any() and (~fwd).any() else 0.0
+        self.ok = bool(abs(diff) > RIM_SIDE_MARGIN * sep)
+        self.upper_forward = bool(self.ok and diff > 0)
 
     def params(self, u):
         """arc parameters u -> (side (+1 upper, -1 lower), s)."""
@@ -123,16 +141,19 @@ def rim_points_on_fine(pairs, target_topo, target_x, lm_target, fine_topo, fine_
     t_nb = edge_adjacency(target_topo.edges, len(target_x))
     f_nb = edge_adjacency(fine_topo.edges, len(fine_x))
     ids, faces, bary = [], [], []
-    for ca, cb, up, lo in RIM_GROUPS.values():
+    for group, (ca, cb, up, lo) in RIM_GROUPS.items():
         rows = pairs.rows((ca, cb))
-        mid = pairs.rows((up[len(up) // 2], lo[len(lo) // 2]))
-        if rows is None or mid is None:
+        sides = SIDE_LANDMARKS.get(group)
+        side_rows = None if sides is None else (pairs.rows(sides[0]), pairs.rows(sides[1]))
+        if side_rows is None or side_rows[0] is None or side_rows[1] is None:
+            side_rows = (pairs.rows((up[len(up) // 2],)), pairs.rows((lo[len(lo) // 2],)))
+        if rows is None or side_rows[0] is None or side_rows[1] is None:
             continue
         tl = _nearest_loop(lm_target[rows], t_loops, target_x)
         fl = _nearest_loop(lm_fine[rows], f_loops, fine_x)
         if tl is None or fl is None:
             continue
-        rims = [_Rim(lp, x, lm[rows[0]], lm[rows[1]], lm[mid[:1]], lm[mid[1:]], nb)
+        rims = [_Rim(lp, x, lm[rows[0]], lm[rows[1]], lm[side_rows[0]], lm[side_rows[1]], nb)
                 for lp, x, lm, nb in ((tl, target_x, lm_target, t_nb), (fl, fine_x, lm_fine, f_nb))]
         if not all(r.ok for r in rims):
             continue
