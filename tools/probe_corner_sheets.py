@@ -82,8 +82,9 @@ def main(argv=None) -> int:
                 loops = t_topo.inner_loops
                 hops = (dijkstra(t_adj, indices=np.concatenate(loops), min_only=True, unweighted=True)
                         if loops else np.full(len(tv), np.inf))
-                line = ", ".join(f"ring {k} ({int((moving & (hops == k)).sum())}) {10 * off[moving & (hops == k)].mean():.2f}"
-                                 for k in range(3) if (moving & (hops == k)).any())
+                by_ring = [moving & (hops == k) for k in range(3)]
+                line = ", ".join(f"ring {k} ({int(m.sum())}) {10 * off[m].mean():.2f}" for k, m in enumerate(by_ring)
+                                 if m.any())
                 print(f"{name} {variant}: lid band {int(moving.sum())} vertices, corresponded point off its truth's "
                       f"(mm, mean): all {10 * off[moving].mean():.2f}; {line or 'no holes of its own'}")
                 continue

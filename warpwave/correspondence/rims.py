@@ -40,7 +40,7 @@ RIM_GROUPS = {
 # rim is left to the closest point). For the mouth the outer lip's middle: its inner contour's two middle
 # landmarks lie 0.8 mm apart on ICT's neutral. A group not listed, or a target without these landmarks,
 # uses its contours' middle landmarks. Measured on the re-triangulated identities 000 and 003 (2x and as
-# they are) and the ICT remesh: the arcs' heights differ by 0.24-0.71 cm, 13-62% of that distance, and
+# they are) and the ICT remesh: the arcs' heights differ by 0.24-0.71 cm, 15-62% of that distance, and
 # give the split of the earlier rule (the arc whose inner neighbours lie nearer the upper middle
 # landmark) wherever that one was decided; on identity002 and 003 as they are (factor 1) the earlier
 # rule left the mouth undecided, so its rim went to the closest point and the corner vertices came
