@@ -331,24 +331,25 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                         break
                     p.preview_form = "fused"
                     prev.append((f"fused {p._preview_fused}", p))
+
+            def timed(fn, path, label, sync=None, warmup=3, extra=None):
+                """Time ``fn`` as one preview row (``path``, the log's ``label``); ``extra()`` adds its
+                checks after the timing."""
+                m = measure(fn, sync=sync, budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=warmup)
+                res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev), path=path,
+                                           **m, median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
+                                           **(extra() if extra else {})))
+                log(f"  preview {label}: {1e6 * m['median_s']:.1f} us")
+
             for name, p in prev:
-                m = measure(lambda: p.preview(one), budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=3)
                 got, batch = p.preview(one), p.retarget(one)
-                res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
-                                           path=f"warp preview, numpy in/out, {name}", **m,
-                                           median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
-                                           equal_to_batch=bool(np.array_equal(got, batch)),
-                                           max_vs_batch=float(np.abs(got - batch).max())))
-                log(f"  preview host {name}: {1e6 * m['median_s']:.1f} us")
+                timed(lambda: p.preview(one), f"warp preview, numpy in/out, {name}", f"host {name}",
+                      extra=lambda: dict(equal_to_batch=bool(np.array_equal(got, batch)),
+                                         max_vs_batch=float(np.abs(got - batch).max())))
                 if p is auto:                     # NumPy in, into the caller's NumPy out= (reused every call)
                     o_np = np.empty_like(got)
-                    m = measure(lambda: p.preview(one, out=o_np), budget_s=0.5, min_repeats=200, max_repeats=3000,
-                                warmup=3)
-                    res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
-                                               path=f"warp preview, numpy in / numpy out=, {name}", **m,
-                                               median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
-                                               equal_to_preview=bool(np.array_equal(o_np, got))))
-                    log(f"  preview numpy out= {name}: {1e6 * m['median_s']:.1f} us")
+                    timed(lambda: p.preview(one, out=o_np), f"warp preview, numpy in / numpy out=, {name}",
+                          f"numpy out= {name}", extra=lambda: dict(equal_to_preview=bool(np.array_equal(o_np, got))))
                 if dev.is_cuda and p is auto:     # NumPy frames and outs page-locked in place (register_host)
                     anim = np.ascontiguousarray(np.broadcast_to(one, (16,) + one.shape), dtype=np.float32)
                     outs = np.empty_like(anim)
@@ -359,43 +360,29 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                         def step(pick=pick):
                             i = pick()
                             p.preview(anim[i], out=outs[i])
-                        m = measure(step, budget_s=0.5, min_repeats=200, max_repeats=3000, warmup=20)
-                        res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
-                                                   path=f"warp preview, registered numpy in / out=, {label}, {name}",
-                                                   **m, median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
-                                                   direct="direct" in p._preview._cache,
-                                                   equal_to_preview=bool(all(np.array_equal(o, got)
-                                                                             for o in outs[:used]))))
-                        log(f"  preview registered numpy, {label} {name}: {1e6 * m['median_s']:.1f} us")
+                        timed(step, f"warp preview, registered numpy in / out=, {label}, {name}",
+                              f"registered numpy, {label} {name}", warmup=20,
+                              extra=lambda used=used: dict(direct="direct" in p._preview._cache,
+                                                           equal_to_preview=bool(all(np.array_equal(o, got)
+                                                                                     for o in outs[:used]))))
                     p.register_host = False
                     del anim, outs
                 if dev.is_cuda and p is auto:     # pinned host frame into a pinned host result: no host copy
                     pin_in, pin_out = p.pinned_frames(1), p.pinned_frames(1)
                     pin_in.numpy()[0] = one
                     fi, fo = pin_in[0], pin_out[0]
-                    m = measure(lambda: p.preview(fi, out=fo), budget_s=0.5, min_repeats=200, max_repeats=3000,
-                                warmup=3)
-                    res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
-                                               path=f"warp preview, pinned in / pinned out, {name}", **m,
-                                               median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
-                                               equal_to_preview=bool(np.array_equal(fo.numpy(), got))))
-                    log(f"  preview pinned {name}: {1e6 * m['median_s']:.1f} us")
+
+                    def same_as_preview():
+                        return dict(equal_to_preview=bool(np.array_equal(fo.numpy(), got)))
+                    timed(lambda: p.preview(fi, out=fo), f"warp preview, pinned in / pinned out, {name}",
+                          f"pinned {name}", extra=same_as_preview)
                     if p._preview.zero_copy_here():   # the same pinned pair by one relaunched command, no graph
-                        m = measure(lambda: p._preview.run_direct(fi.ptr, fo.ptr), budget_s=0.5, min_repeats=200,
-                                    max_repeats=3000, warmup=3)
-                        res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
-                                                   path=f"warp preview, pinned in / pinned out, direct launch, {name}",
-                                                   **m, median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"],
-                                                   equal_to_preview=bool(np.array_equal(fo.numpy(), got))))
-                        log(f"  preview pinned direct {name}: {1e6 * m['median_s']:.1f} us")
+                        timed(lambda: p._preview.run_direct(fi.ptr, fo.ptr),
+                              f"warp preview, pinned in / pinned out, direct launch, {name}", f"pinned direct {name}",
+                              extra=same_as_preview)
                 if dev.is_cuda:
                     od = wp.array(one, dtype=wp.vec3, device=device)
-                    m = measure(lambda: p.preview(od), sync=sync, budget_s=0.5, min_repeats=200, max_repeats=3000,
-                                warmup=3)
-                    res["preview"].append(dict(workload=plan.name, vertices=plan.vertices, device=str(dev),
-                                               path=f"warp preview, device in/out, {name}", **m,
-                                               median_us=1e6 * m["median_s"], p90_us=1e6 * m["p90_s"]))
-                    log(f"  preview device {name}: {1e6 * m['median_s']:.1f} us")
+                    timed(lambda: p.preview(od), f"warp preview, device in/out, {name}", f"device {name}", sync=sync)
 
         def host():
             # host data

@@ -53,7 +53,8 @@ def cpu_ratio(fn, repeats: int = 3) -> float:
 def command_line(prog: str, argv=None) -> str:
     """``prog`` and its arguments (default ``sys.argv[1:]``) as a results file records them, with no
     machine paths: an absolute path inside the repository becomes relative to it, any other becomes
-    ``<name>`` after its option (``--out /root/x`` -> ``--out <out>``; ``<path>`` without one)."""
+    ``<name>`` after its option (``--out`` with an absolute path outside the repository -> ``--out <out>``;
+    ``<path>`` without one)."""
     args = list(sys.argv[1:] if argv is None else argv)
     for i, a in enumerate(args):
         if not os.path.isabs(a):

@@ -125,6 +125,18 @@ def _edge_faces(ff: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return order[np.searchsorted(keys[order], want)] // 3
 
 
+def _side_rows(pairs, group: str, up, lo):
+    """(upper rows, lower rows) of the landmarks that tell the group's arcs apart: its
+    :data:`SIDE_LANDMARKS` where all are given, else its contours' middle landmarks; None without."""
+    middle = ((up[len(up) // 2],), (lo[len(lo) // 2],))
+    choices = ([SIDE_LANDMARKS[group]] if group in SIDE_LANDMARKS else []) + [middle]
+    for upper, lower in choices:
+        found = pairs.rows(upper), pairs.rows(lower)
+        if found[0] is not None and found[1] is not None:
+            return found
+    return None
+
+
 def rim_points_on_fine(pairs, target_topo, target_x, lm_target, fine_topo, fine_x, lm_fine, ff):
     """Fine-mesh points of the target vertices on the target's own inner rims.
 
@@ -142,12 +154,8 @@ def rim_points_on_fine(pairs, target_topo, target_x, lm_target, fine_topo, fine_
     f_nb = edge_adjacency(fine_topo.edges, len(fine_x))
     ids, faces, bary = [], [], []
     for group, (ca, cb, up, lo) in RIM_GROUPS.items():
-        rows = pairs.rows((ca, cb))
-        sides = SIDE_LANDMARKS.get(group)
-        side_rows = None if sides is None else (pairs.rows(sides[0]), pairs.rows(sides[1]))
-        if side_rows is None or side_rows[0] is None or side_rows[1] is None:
-            side_rows = (pairs.rows((up[len(up) // 2],)), pairs.rows((lo[len(lo) // 2],)))
-        if rows is None or side_rows[0] is None or side_rows[1] is None:
+        rows, side_rows = pairs.rows((ca, cb)), _side_rows(pairs, group, up, lo)
+        if rows is None or side_rows is None:
             continue
         tl = _nearest_loop(lm_target[rows], t_loops, target_x)
         fl = _nearest_loop(lm_fine[rows], f_loops, fine_x)

@@ -90,9 +90,8 @@ class PreviewGraphs:
         loop over the frames of one registered animation). Waits for the result."""
         d = self._cache.get("direct")
         if d is None:
-            v, rec = self.v, []
-            src = wp.array(ptr=src_ptr, shape=(1, v), dtype=wp.vec3, device=self.device)
-            dst = wp.array(ptr=dst_ptr, shape=(1, v), dtype=wp.vec3, device=self.device)
+            rec = []
+            src, dst = self._on_device(src_ptr), self._on_device(dst_ptr)
             with wp.ScopedDevice(self.device):
                 self.enqueue(src, dst, rec)
             if len(rec) != 1:
@@ -106,15 +105,18 @@ class PreviewGraphs:
         d["cmd"].launch(d["stream"])
         wp.synchronize_stream(d["stream"])
 
+    def _on_device(self, ptr: int) -> wp.array:
+        """A (1, v) vec3 device array at address ``ptr``: host memory mapped into the device (pinned, or
+        registered), read and written over the bus."""
+        return wp.array(ptr=ptr, shape=(1, self.v), dtype=wp.vec3, device=self.device)
+
     def _pinned_graph(self, src: wp.array, dst: wp.array) -> dict:
         """The captured graph of one pinned (src, dst) pair (it keeps both arrays alive)."""
-        v = self.v
         direct = self.zero_copy_here()
         p = None if direct else self.host()     # its device buffers (made before the capture)
         with wp.ScopedDevice(self.device), wp.ScopedCapture(device=self.device) as cap:
             if direct:
-                self.enqueue(wp.array(ptr=src.ptr, shape=(1, v), dtype=wp.vec3, device=self.device),
-                             wp.array(ptr=dst.ptr, shape=(1, v), dtype=wp.vec3, device=self.device), None)
+                self.enqueue(self._on_device(src.ptr), self._on_device(dst.ptr), None)
             else:
                 wp.copy(p["d_in"], src)
                 self.enqueue(p["d_in"], p["d_out"], None)
@@ -137,8 +139,7 @@ class PreviewGraphs:
             self.enqueue(h_in, h_out, p["cmds"])
         elif self.zero_copy_here():
             # the pinned buffers as device arrays (the same addresses, reached over the bus)
-            d_in = wp.array(ptr=h_in.ptr, shape=(1, v), dtype=wp.vec3, device=self.device)
-            d_out = wp.array(ptr=h_out.ptr, shape=(1, v), dtype=wp.vec3, device=self.device)
+            d_in, d_out = self._on_device(h_in.ptr), self._on_device(h_out.ptr)
             with wp.ScopedDevice(self.device), wp.ScopedCapture(device=self.device) as cap:
                 self.enqueue(d_in, d_out, None)
             p.update(d_in=d_in, d_out=d_out, graph=cap.graph, zero_copy=True)

@@ -79,8 +79,7 @@ class NumpyCuda(HostArrays):
             np.copyto(dst, src, casting="unsafe")
             return
         pool = self.workers()
-        for f in [pool.submit(np.copyto, d, s, casting="unsafe") for d, s in pieces]:
-            f.result()
+        _wait_all([pool.submit(np.copyto, d, s, casting="unsafe") for d, s in pieces])
 
     def start_copies(self, pairs: list) -> list:
         """Start the host copies ``pairs`` (each ``(dst, src)`` as :meth:`host_copy`, or None) at once on

@@ -89,8 +89,7 @@ class WarpRetargetPipeline(_Runner):
         self._pinned_last = None        # (frame, out, pinned views) of the last pinned preview
         self._frame_shape = (vn, 3)
         if self.fused is not None:
-            self._fused_tables = fused_tables(self.prediction, self.update, self.sizes, self.maps, self.map_details,
-                                              self.source_neutral, self.target_neutral, self.device)
+            self._all_level_tables()
             # a preview frame: one frame per block (no idle rows); on CUDA all its work in one block
             self._preview_fused = FusedChoice(self.fused.capacity, 1, 1 if self.device.is_cpu else PREVIEW_BLOCK_DIM)
             for fz in (self.fused, self._preview_fused):
@@ -155,12 +154,16 @@ class WarpRetargetPipeline(_Runner):
         """The grid preview's state (made on first use; the all-level tables too where the batch does
         not run the fused kernel)."""
         if self._grid is None:
-            if self._fused_tables is None:
-                self._fused_tables = fused_tables(self.prediction, self.update, self.sizes, self.maps,
-                                                  self.map_details, self.source_neutral, self.target_neutral,
-                                                  self.device)
-            self._grid = GridPreview(self._fused_tables, self.sizes, self.device)
+            self._grid = GridPreview(self._all_level_tables(), self.sizes, self.device)
         return self._grid
+
+    def _all_level_tables(self):
+        """The fused kernel's all-level tables on the device (uploaded on first use), which the fused
+        batch, its preview and the grid preview read."""
+        if self._fused_tables is None:
+            self._fused_tables = fused_tables(self.prediction, self.update, self.sizes, self.maps, self.map_details,
+                                              self.source_neutral, self.target_neutral, self.device)
+        return self._fused_tables
 
     def _enqueue_fused(self, src, dst, record, slot: int = 0, fz: FusedChoice | None = None):
         """One launch, one block per ``frames_per_block`` frames (:mod:`warpwave.kernels.fused`)."""
