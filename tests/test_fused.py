@@ -133,15 +133,18 @@ d = np.load(sys.argv[1], allow_pickle=True)
 N, A, sizes = list(d["N"]), list(d["A"]), [int(s) for s in d["sizes"]]
 vec = lambda x: wp.array(np.asarray(x, np.float32), dtype=wp.vec3, device="cpu")
 maps = wp.array(d["maps"].astype(np.float32), dtype=wp.mat33, device="cpu")
-tb = _fused_tables(N, A, sizes, maps, 1, vec(d["S0"]), vec(d["T0"]), "cpu")
+# the tables as the CUDA fused kernel gets them (entries ordered for 32 banks) and in CSR order
+tables = {banks: _fused_tables(N, A, sizes, maps, 1, vec(d["S0"]), vec(d["T0"]), "cpu", banks) for banks in (32, 0)}
 src = wp.array(d["S"].astype(np.float32), dtype=wp.vec3, device="cpu")
 out = {}
-# (table layout, frames per block, threads): both layouts, whole warps and a partial one (45 threads)
-for form, fpb, bd in (("slice", 2, 32), ("csr", 2, 32), ("slice", 3, 45), ("slice", 1, 64)):
+# (table layout, entry order, frames per block, threads): both layouts, whole warps and a partial one
+for form, banks, fpb, bd in (("slice", 32, 2, 32), ("slice", 0, 2, 32), ("csr", 0, 2, 32), ("slice", 32, 3, 45),
+                             ("slice", 32, 1, 64)):
     dst = wp.zeros_like(src)
     kernel = FK.retarget_kernel(1024, fpb, form)
-    wp.launch_tiled(kernel, dim=[-(-src.shape[0] // fpb)], inputs=[src, dst, tb], block_dim=bd, device="cpu")
-    out[f"{form} {fpb}x{bd}"] = dst.numpy()
+    wp.launch_tiled(kernel, dim=[-(-src.shape[0] // fpb)], inputs=[src, dst, tables[banks]], block_dim=bd,
+                    device="cpu")
+    out[f"{form} banks {banks} {fpb}x{bd}"] = dst.numpy()
 np.savez(sys.argv[2], **out)
 """
 
@@ -168,11 +171,12 @@ def test_tiled_kernel_with_real_lanes_on_cpu(tables, tmp_path):  # noqa: F811
                    check=True, timeout=600)
     ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
     got = np.load(tmp_path / "out.npz")
-    assert len(got.files) == 4
+    assert len(got.files) == 5
     for name in got.files:
         assert_close(got[name], ref, tol(S - S0, S0, T0), f"retarget fused {name}, cpu lanes")
-    # the same operation order in every form: the two table layouts agree bit for bit
-    assert np.array_equal(got["slice 2x32"], got["csr 2x32"])
+    # sliced ELL in CSR order is the same operation order as CSR: bit for bit; ordered for the banks,
+    # the same sums in another order: not bit for bit (checked above against the oracle)
+    assert np.array_equal(got["slice banks 0 2x32"], got["csr banks 0 2x32"])
 
 
 def test_concurrent_calls_from_threads_on_cpu(tables):  # noqa: F811

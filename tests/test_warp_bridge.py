@@ -18,7 +18,7 @@ from warpwave.warp_bridge.launch import kernel_inputs, resolve_device
 from warpwave.warp_bridge.schedule import INPUT, WORK, Step
 
 from dlpack_producer import DLPackProducer
-from test_warp_backend import assert_close, assert_preview, tables, tol  # noqa: F401
+from test_warp_backend import assert_close, assert_preview, ict_tables, tables, tol  # noqa: F401
 
 # -------------------------------------------------------------------------------------------------
 # the level schedule
@@ -411,3 +411,59 @@ def test_split_update_rows_on_cpu_lanes(tables, tmp_path):
     got = np.load(tmp_path / "out.npz")
     for name in ("global", "local"):
         assert_close(got[name], got[name + "_multi"], tol(S - S0, S0, T0), f"preview split update rows {name}")
+
+
+# -------------------------------------------------------------------------------------------------
+# the fused kernel's tables: sliced ELL with entries ordered for shared-memory banks
+
+
+def _rows_of(lvl, off, idx, w, level: int, n: int):
+    """Row k of level ``level`` of sliced-ELL tables as a sorted list of its nonzero (index, weight)."""
+    rows = []
+    for k in range(n):
+        s = lvl[level] + k // 32
+        width = (off[s + 1] - off[s]) // 32
+        at = off[s] + np.arange(width) * 32 + k % 32
+        keep = w[at] != 0
+        rows.append(sorted(zip(idx[at][keep].tolist(), w[at][keep].tolist())))
+    return rows
+
+
+def test_tables_ordered_for_banks_keep_every_row(ict_tables):
+    """On ICT's real operators (Butterfly N^0: 27,871 rows of up to 10 entries; Lounsbery alpha^0:
+    9,409 rows of up to ~45): ordered for 32 banks, each row keeps exactly its own (index, weight)
+    entries, widths come in fours (the kernel's four gathers in flight) and no slice is wider than
+    that, products equal CSR's to float32 rounding of a sum, and the modelled bank rounds per warp read
+    fall (CSR order measured 2.3 on an H200; the model gives it within 0.5 of that here)."""
+    from warpwave.warp_bridge.tables import gather_rounds, sliced_ell
+
+    _, _, N, A = ict_tables
+    rng = np.random.default_rng(5)
+    for m, c0 in ((N[0], 0), (A[0], N[0].shape[1])):
+        m = m.tocsr()
+        m.sum_duplicates()
+        plain = sliced_ell([m], [c0], 32)
+        spread = sliced_ell([m], [c0], 32, banks=32, group=4)
+        lvl, off, idx, w = spread
+        widths = np.diff(off) // 32
+        assert np.all(widths % 4 == 0)
+        assert np.all(widths <= -(-np.diff(plain[1]) // 32 // 4) * 4)
+        n = m.shape[0]
+        pick = rng.choice(n, size=min(n, 400), replace=False)
+        got = _rows_of(lvl, off, idx, w, 0, n)
+        for k in pick:
+            a, b = m.indptr[k], m.indptr[k + 1]
+            want = sorted(zip((m.indices[a:b] + c0).tolist(), m.data[a:b].astype(np.float32).tolist()))
+            assert got[k] == want, f"row {k}"
+        x = rng.standard_normal(c0 + m.shape[1])
+        dense = np.zeros((len(off) - 1, 32))
+        for s in range(len(off) - 1):
+            width = (off[s + 1] - off[s]) // 32
+            blk_i = idx[off[s]:off[s + 1]].reshape(width, 32)
+            blk_w = w[off[s]:off[s + 1]].reshape(width, 32).astype(np.float64)
+            dense[s] = (blk_w * x[blk_i]).sum(0)
+        ref = m.astype(np.float32).astype(np.float64) @ x[c0:]
+        assert np.abs(dense.ravel()[:n] - ref).max() <= 1e-12 * np.abs(m).sum(1).max() * np.abs(x).max() * 64
+        before = gather_rounds(plain[0], plain[1], plain[2], [n])
+        after = gather_rounds(lvl, off, idx, [n])
+        assert after < 0.75 * before and after < 1.3, (before, after)

@@ -1,10 +1,12 @@
 """Launch the fused retarget kernel a few times on CUDA for a profiler (Nsight Compute) to capture.
 
     ncu --set full -k regex:retarget_fused --launch-skip 2 --launch-count 1 \
-        python3 tools/ncu_fused.py PLANS/plan-paper.npz [frames_per_block block_dim layout frames]
+        python3 tools/ncu_fused.py PLANS/plan-paper.npz [frames_per_block block_dim layout frames banks]
 
 Builds the plan's pipeline with the fused kernel of the given shape (default 3 x 512, sliced ELL) and
-runs ``frames`` (default 10,000) device-resident frames four times.
+runs ``frames`` (default 10,000) device-resident frames four times. ``banks``: the tables' entry order
+(:func:`warpwave.warp_bridge.fused.fused_tables`: 32 ordered for the banks, the pipeline's CUDA
+default; 0 CSR order).
 """
 import sys
 from pathlib import Path
@@ -14,6 +16,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import warp as wp  # noqa: E402
 
 from bench.fused import Plan, fused_pipeline  # noqa: E402
+from warpwave.warp_bridge.fused import fused_tables  # noqa: E402
 
 
 def main(argv):
@@ -23,6 +26,9 @@ def main(argv):
     frames = int(argv[4]) if len(argv) > 4 else 10000
     wp.init()
     p = fused_pipeline(plan, "cuda:0", layout, frames_per_block=fpb, block_dim=bd)
+    if len(argv) > 5:
+        p._fused_tables = fused_tables(p.prediction, p.update, p.sizes, p.maps, p.map_details, p.source_neutral,
+                                       p.target_neutral, p.device, int(argv[5]))
     x = wp.array(plan.frames(frames), dtype=wp.vec3, device="cuda:0")
     y = wp.empty_like(x)
     for _ in range(4):

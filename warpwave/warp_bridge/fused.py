@@ -25,9 +25,12 @@ except (AttributeError, TypeError, ImportError):      # pragma: no cover - depen
 LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "csr")
 
 
-def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, device) -> "FK.FusedTables":
+def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, device, banks: int = 0
+                 ) -> "FK.FusedTables":
     """All levels' tables in one :class:`~warpwave.kernels.fused.FusedTables` (global vertex indices):
-    CSR for the cpu form, sliced ELL (:func:`sliced_ell`) for the CUDA form."""
+    CSR for the cpu form, sliced ELL (:func:`sliced_ell`) for the CUDA form, its entries ordered for
+    ``banks`` shared-memory banks (:func:`~.tables.spread_banks`; 0: CSR order, as the grid preview,
+    which reads global memory, and the cpu form need), widths in fours (the kernel's gathers)."""
     n = len(prediction)
     wide = [sp.csr_matrix((N.data, N.indices, N.indptr), shape=(N.shape[0], sizes[-1])) for N in prediction]
     p_ptr, p_idx, p_w = upload_csr(sp.vstack(wide, format="csr"), device)   # old-vertex columns are global
@@ -51,7 +54,7 @@ def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, devi
     t.u_idx = wp.array(u_idx.astype(np.int32), dtype=wp.int32, device=device)
     t.u_w = wp.array(u_w.astype(np.float32), dtype=wp.float32, device=device)
     for name, mats, cols in (("pe", prediction, [0] * n), ("ue", update, sizes[:-1])):
-        arrays = sliced_ell([sp.csr_matrix(m) for m in mats], cols, int(FK.SLICE))
+        arrays = sliced_ell([sp.csr_matrix(m) for m in mats], cols, int(FK.SLICE), banks, 4 if banks else 1)
         for suffix, a in zip(("lvl", "off", "idx", "w"), arrays):
             setattr(t, f"{name}_{suffix}", wp.array(a, dtype=wp.float32 if suffix == "w" else wp.int32, device=device))
     t.maps, t.map_details, t.s0, t.t0, t.num_levels = maps, int(map_details), s0, t0, n

@@ -67,15 +67,141 @@ def upload_csr(m: sp.csr_matrix, device) -> tuple:
             wp.array(w, dtype=wp.float32, device=device))
 
 
-def sliced_ell(mats: list[sp.csr_matrix], col_offsets, slice_rows: int = 32) -> tuple[np.ndarray, ...]:
+# Shared memory has 32 banks of 4-byte words. The fused kernel's tile holds one (FPB, 3) float32 block
+# per vertex, 9 words at its default of 3 frames (3 at one frame): word c of vertex v lies in bank
+# (9 v + c) mod 32, so the 32 lanes of a warp reading entry e of their rows wait for as many rounds as
+# the most distinct vertices whose indices agree mod 32 (one vertex read by several lanes is one
+# broadcast). Entries in CSR order measured 2.3 rounds per read on an H200 (Nsight Compute: 57% of the
+# shared wavefronts were conflicts); ordered by :func:`spread_banks` they come close to one.
+BANKS = 32
+
+
+def spread_banks(idx: np.ndarray, w: np.ndarray, lens: np.ndarray, widths: np.ndarray,
+                 banks: int = BANKS) -> tuple[np.ndarray, ...]:
+    """The entries of each slice's rows reordered so that one entry position of a slice reads distinct
+    shared-memory banks: ``banks`` residues ``vertex % banks``.
+
+    idx, w : (S, R, W) int64 / float64, slice ``s``'s row ``r``'s entries; entries ``>= lens[s, r]``
+        are unused (any value).
+    lens : (S, R) int, each row's entries (at most W).
+    widths : (S,) int, the positions slice ``s`` has (``lens[s] <= widths[s] <= W``); its positions
+        from ``widths[s]`` on stay weight 0.
+
+    Returns ``(idx, w)`` of shape (S, W, R): position ``e`` of row ``r`` (sliced ELL's order). Each row
+    keeps its own entries, in another order, and fills its other positions with weight 0 and an index
+    another lane of that position reads (a broadcast, not one more bank round).
+
+    Greedy, one position at a time, every slice at once: each residue takes the vertex that the most
+    rows still hold (rows that must place an entry now count first), each row takes that vertex of a
+    residue where it holds one; a row that must place one and holds none of them takes the entry whose
+    residue has the fewest vertices so far."""
+    S, R, W = idx.shape
+    live = np.arange(W)[None, None, :] < lens[:, :, None]                 # (S, R, W) entries not yet placed
+    out_i = np.zeros((S, W, R), np.int64)
+    out_w = np.zeros((S, W, R), np.float64)
+    res = idx % banks
+    # each (slice, vertex) once: its id, its (slice, residue) group
+    key = np.arange(S)[:, None, None] * (int(idx.max()) + 1) + idx
+    uniq, uid = np.unique(np.where(live, key, -1), return_inverse=True)
+    uid = uid.reshape(idx.shape)
+    nu = len(uniq)
+    group = (np.arange(S)[:, None, None] * banks + res)
+    group_of = np.zeros(nu, np.int64)
+    group_of[uid[live]] = group[live]
+    ids = np.arange(nu)
+    for e in range(W):
+        left = widths[:, None] - e
+        held = live.sum(2)
+        forced = (held > 0) & (held >= left)                               # (S, R): must place one now
+        weight = np.broadcast_to(np.where(forced, R * W + 1, 1)[:, :, None], idx.shape)
+        has = np.zeros((S, R), bool)
+        col = np.zeros((S, R), np.int64)
+        taken = np.zeros(S * banks, bool)                                  # residues read at this position
+        for _ in range(4):              # rounds: residues whose best vertex no open row took choose again
+            open_ = live & ~has[:, :, None] & ~taken[group]
+            if not open_.any():
+                break
+            # per (slice, residue) the vertex the most open rows hold (forced rows first)
+            total = np.bincount(uid[open_], weights=weight[open_], minlength=nu)
+            top = np.zeros(S * banks)
+            np.maximum.at(top, group_of, total)
+            cand = (total > 0) & (total == top[group_of])
+            best = np.full(S * banks, nu, np.int64)
+            np.minimum.at(best, group_of[cand], ids[cand])
+            hit = open_ & (uid == best[group])
+            new = hit.any(2)
+            if not new.any():
+                break
+            # a row holding several chosen vertices takes the most held one, so that few are left unread
+            col = np.where(new, np.argmax(np.where(hit, total[uid], -1.0), 2), col)
+            has |= new
+            si, ri = np.nonzero(new)
+            taken[group[si, ri, col[si, ri]]] = True
+        need = forced & ~has
+        if need.any():                  # rare: a vertex already read at this position, else the emptiest residue
+            read = [dict() for _ in range(S)]                              # residue -> vertices read
+            for s_, r_ in zip(*np.nonzero(has)):
+                v = int(idx[s_, r_, col[s_, r_]])
+                read[s_].setdefault(v % banks, set()).add(v)
+            for s_, r_ in zip(*np.nonzero(need)):
+                cand = np.nonzero(live[s_, r_])[0]
+                cost = [0 if int(idx[s_, r_, c]) in read[s_].get(int(res[s_, r_, c]), ()) else
+                        len(read[s_].get(int(res[s_, r_, c]), ())) + 1 for c in cand]
+                c = cand[int(np.argmin(cost))]
+                read[s_].setdefault(int(res[s_, r_, c]), set()).add(int(idx[s_, r_, c]))
+                col[s_, r_] = c
+                has[s_, r_] = True
+        si, ri = np.nonzero(has)
+        ci = col[si, ri]
+        out_i[si, e, ri] = idx[si, ri, ci]
+        out_w[si, e, ri] = w[si, ri, ci]
+        live[si, ri, ci] = False
+        # the other rows read the vertex of the slice's first placing row (weight 0: a broadcast of a
+        # read already made), or of its first entry where no row places one
+        first_row = np.argmax(has, 1)
+        pad = np.where(has.any(1), out_i[np.arange(S), e, first_row], idx[:, 0, 0])
+        si, ri = np.nonzero(~has)
+        out_i[si, e, ri] = pad[si]
+    return out_i, out_w
+
+
+def gather_rounds(lvl: np.ndarray, off: np.ndarray, idx: np.ndarray, rows, slice_rows: int = 32,
+                  banks: int = BANKS, group: int = 4) -> float:
+    """Shared-memory rounds per warp read of sliced-ELL tables, as the fused kernel reads them: the mean
+    over every slice and every entry position it reads (in ``group``s, the last entry repeated) of the
+    most distinct vertices among the slice's real rows whose indices agree mod ``banks`` (1: no bank
+    conflict). A model of the hardware's bank conflicts, not a measurement.
+
+    lvl, off, idx : :func:`sliced_ell`'s first three arrays; rows : each level's row count."""
+    total, reads = 0, 0
+    for j, n in enumerate(rows):
+        for s in range(-(-int(n) // slice_rows)):
+            a, b = int(off[lvl[j] + s]), int(off[lvl[j] + s + 1])
+            width = (b - a) // slice_rows
+            if width == 0:
+                continue
+            block = idx[a:b].reshape(width, slice_rows)[:, :min(slice_rows, int(n) - s * slice_rows)]
+            for e in range(-(-width // group) * group):
+                v = np.unique(block[min(e, width - 1)])
+                total += int(np.bincount(v % banks, minlength=banks).max())
+                reads += 1
+    return total / max(reads, 1)
+
+
+def sliced_ell(mats: list[sp.csr_matrix], col_offsets, slice_rows: int = 32, banks: int = 0,
+               group: int = 1) -> tuple[np.ndarray, ...]:
     """The CSR matrices ``mats`` (one per level) in sliced ELL: each level's rows in slices of
-    ``slice_rows``; slice ``s`` holds ``width_s`` (its longest row) entries per row, entry ``e`` of its
-    row ``r`` at ``off[s] + e * slice_rows + r``, so the rows of one warp read entry ``e`` from one line.
-    A row shorter than its slice is padded with its last index and weight 0 (an exact zero added to a
-    value the row reads anyway; an empty row pads with index 0)::
+    ``slice_rows``; slice ``s`` holds ``width_s`` (its longest row, rounded up to a multiple of
+    ``group``) entries per row, entry ``e`` of its row ``r`` at ``off[s] + e * slice_rows + r``, so the
+    rows of one warp read entry ``e`` from one line. A row shorter than its slice is padded with weight
+    0 (an exact zero added to a value the row reads anyway; an empty row pads with index 0)::
 
         slice s, rows r0..r0+31 ->  off[s]: [row r0 e0, row r0+1 e0, ..., row r0+31 e0,
                                              row r0 e1, ...                          ] (width_s x 32)
+
+    ``banks`` 0: each row's entries in CSR order, padded with its last index. ``banks`` 32 (the fused
+    kernel, which gathers from shared memory): each slice's entries reordered by :func:`spread_banks`,
+    so the lanes' reads of one entry fall in distinct banks where the rows allow it.
 
     Returns ``lvl`` (levels,) int32 (level j's first slice), ``off`` (slices + 1,) int32, ``idx`` int32
     column indices plus ``col_offsets[j]`` (global vertices), ``w`` float32."""
@@ -83,21 +209,30 @@ def sliced_ell(mats: list[sp.csr_matrix], col_offsets, slice_rows: int = 32) -> 
     for m, c0 in zip(mats, col_offsets):
         lvl.append(len(offs) - 1)
         n = m.shape[0]
+        if n == 0:
+            continue
         lens = np.diff(m.indptr)
-        for r0 in range(0, n, slice_rows):
-            rows = np.arange(r0, min(r0 + slice_rows, n))
-            width = int(lens[rows].max())
-            e = np.arange(width)[:, None]                               # (width, 1)
-            real = e < lens[rows][None, :]                             # (width, rows)
-            src = m.indptr[rows][None, :] + np.minimum(e, np.maximum(lens[rows] - 1, 0)[None, :])
-            block_i = np.zeros((width, slice_rows), np.int64)
-            block_w = np.zeros((width, slice_rows), np.float64)
-            if m.nnz:
-                block_i[:, :len(rows)] = np.where(lens[rows][None, :] > 0, m.indices[np.minimum(src, m.nnz - 1)] + c0, 0)
-                block_w[:, :len(rows)] = np.where(real, m.data[np.minimum(src, m.nnz - 1)], 0.0)
-            idx.append(block_i.ravel())
-            w.append(block_w.ravel())
-            offs.append(offs[-1] + width * slice_rows)
+        slices = -(-n // slice_rows)
+        row_lens = np.zeros(slices * slice_rows, np.int64)
+        row_lens[:n] = lens
+        row_lens = row_lens.reshape(slices, slice_rows)
+        widths = -(-row_lens.max(1) // group) * group                      # (slices,)
+        width = int(widths.max())
+        rows = np.arange(slices * slice_rows).reshape(slices, slice_rows)
+        start = m.indptr[np.minimum(rows, n)]                            # (slices, R)
+        e = np.arange(width)[None, None, :]
+        src = np.minimum(start[:, :, None] + np.minimum(e, np.maximum(row_lens - 1, 0)[:, :, None]),
+                         max(m.nnz - 1, 0))
+        bi = np.where(row_lens[:, :, None] > 0, m.indices[src] + c0, 0) if m.nnz else np.zeros(src.shape, np.int64)
+        bw = np.where(e < row_lens[:, :, None], m.data[src], 0.0) if m.nnz else np.zeros(src.shape)
+        if banks and width:
+            bi, bw = spread_banks(bi.astype(np.int64), bw, row_lens, widths, banks)   # (slices, width, R)
+        else:
+            bi, bw = bi.transpose(0, 2, 1), bw.transpose(0, 2, 1)
+        for k in range(slices):
+            idx.append(bi[k, :widths[k]].ravel())
+            w.append(bw[k, :widths[k]].ravel())
+            offs.append(offs[-1] + int(widths[k]) * slice_rows)
     cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts and sum(map(len, parts)) else np.zeros(1, dt)  # noqa: E731
     return (np.asarray(lvl, np.int32), np.asarray(offs, np.int32), cat(idx, np.int32), cat(w, np.float32))
 
@@ -166,3 +301,4 @@ def retarget_tables(device, source_neutral: wp.array | None = None, maps: wp.arr
     t.target_neutral = no_vec3 if target_neutral is None else target_neutral
     t.target_residual = no_vec3 if target_residual is None else target_residual
     return t
+
