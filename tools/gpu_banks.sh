@@ -11,7 +11,7 @@ out=${2:?usage: bash tools/gpu_banks.sh PLANS OUT_DIR}
 mkdir -p "$out"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee "$out/gpu.txt"
 python3 -c "import warp; print('warp', warp.__version__)" | tee -a "$out/gpu.txt"
-timeout 200 python3 tools/probe_fused_batch.py "$plans" --shapes 3x512 2x512 1x1024 --banks 32 0 --rounds 2 \
+timeout 200 python3 tools/probe_fused_batch.py "$plans" --shapes 3x512 2x512 1x1024 1x512 --banks auto 0 --rounds 2 \
   | tee "$out/banks.jsonl"
 if command -v ncu > /dev/null; then
   for banks in 32 0; do

@@ -3,9 +3,10 @@ run it on each build in turn, alternating).
 
 Prints one JSON line per shape: median ms (bench.timing.measure), fraction of the copy floor (24 B per
 vertex-frame at the measured device copy bandwidth) and the worst error against the float64 reference.
-``--banks 32 0``: the fused tables' entries ordered for 32 shared-memory banks (the pipeline's CUDA
-default) and in CSR order, timed in turn for each shape (``--rounds`` times, alternating).
-Usage: python tools/probe_fused_batch.py PLANS_DIR [--frames 100000] [--shapes 3x512 2x512] [--banks 32 0]
+``--banks auto 0``: the fused tables' entries ordered for the shape's shared-memory banks (the
+pipeline's CUDA default, :func:`warpwave.warp_bridge.tables.bank_period`) and in CSR order, timed in
+turn for each shape (``--rounds`` times, alternating).
+Usage: python tools/probe_fused_batch.py PLANS_DIR [--frames 100000] [--shapes 3x512 2x512] [--banks auto 0]
 """
 import argparse
 import json
@@ -19,15 +20,16 @@ import warp as wp  # noqa: E402
 from bench.fused import Plan, copy_bandwidth, fused_pipeline  # noqa: E402
 from bench.timing import measure  # noqa: E402
 from warpwave.warp_bridge.fused import fused_tables  # noqa: E402
-from warpwave.warp_bridge.tables import gather_rounds  # noqa: E402
+from warpwave.warp_bridge.tables import bank_period, gather_rounds  # noqa: E402
 
 
-def rounds(tb, sizes) -> dict:
-    """The modelled bank rounds per warp read of the fused tables' prediction and update rows."""
+def rounds(tb, sizes, period: int) -> dict:
+    """The modelled bank rounds per warp read of the fused tables' prediction and update rows, for
+    vertices whose indices agree mod ``period`` sharing banks."""
     n = len(sizes) - 1
     p_rows = [sizes[j + 1] - sizes[j] for j in range(n)]
     return {name: round(gather_rounds(getattr(tb, f"{name}e_lvl").numpy(), getattr(tb, f"{name}e_off").numpy(),
-                                      getattr(tb, f"{name}e_idx").numpy(), r), 3)
+                                      getattr(tb, f"{name}e_idx").numpy(), r, banks=period), 3)
             for name, r in (("p", p_rows), ("u", sizes[:-1]))}
 
 
@@ -37,8 +39,9 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=100000)
     ap.add_argument("--shapes", nargs="+", default=["3x512", "2x512", "1x512"])
     ap.add_argument("--label", default="", help="names the build in the output (an A/B of two builds)")
-    ap.add_argument("--banks", type=int, nargs="+", default=[None],
-                    help="table entry orders to time in turn (fused_tables' banks; default the pipeline's)")
+    ap.add_argument("--banks", nargs="+", default=["auto"],
+                    help="table entry orders to time in turn: fused_tables' banks (0: CSR order) or auto, "
+                         "the pipeline's (bank_period of the shape's frames per block)")
     ap.add_argument("--rounds", type=int, default=1, help="alternating rounds over --banks")
     ap.add_argument("--device", default="cuda:0", help="cpu: a dry run of the script (the cpu form reads CSR)")
     a = ap.parse_args(argv)
@@ -58,23 +61,20 @@ def main(argv=None):
     for shape in a.shapes:
         fpb, bd = (int(v) for v in shape.split("x"))
         p = fused_pipeline(plan, dev, "slice", fpb, bd)
-        tables = {}
-        for banks in a.banks:
-            if banks is not None:
-                tables[banks] = fused_tables(p.prediction, p.update, p.sizes, p.maps, p.map_details,
-                                             p.source_neutral, p.target_neutral, dev, banks)
+        orders = [bank_period(fpb) if b == "auto" else int(b) for b in a.banks]
+        tables = {banks: fused_tables(p.prediction, p.update, p.sizes, p.maps, p.map_details, p.source_neutral,
+                                      p.target_neutral, dev, banks) for banks in orders}
         for _ in range(a.rounds):
-            for banks in a.banks:
-                if banks is not None:
-                    p._fused_tables = tables[banks]
-                if banks not in modelled:
-                    modelled[banks] = rounds(p._fused_tables, p.sizes)
+            for banks in orders:
+                p._fused_tables = tables[banks]
+                if (banks, fpb) not in modelled:
+                    modelled[banks, fpb] = rounds(p._fused_tables, p.sizes, bank_period(fpb))
                 err = float(abs(p.retarget(few) - ref).max())
                 m = measure(lambda: p._enqueue(x, y, None), sync=lambda: wp.synchronize_device(dev), budget_s=1.0,
                             min_repeats=5, max_repeats=30)
                 floor_s = a.frames * plan.vertices * 24 / bw
                 print(json.dumps(dict(build=a.label, shape=shape, banks=banks, frames=a.frames,
-                                      rounds_per_read=modelled[banks],
+                                      rounds_per_read=modelled[banks, fpb],
                                       ms=1e3 * m["median_s"], min_ms=1e3 * m["min_s"],
                                       fraction_of_floor=floor_s / m["median_s"],
                                       max_err=err, gpu=dev.name, copy_bandwidth_Bps=bw)), flush=True)

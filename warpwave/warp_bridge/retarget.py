@@ -14,7 +14,7 @@ from .graphs import PreviewGraphs
 from .grid import GridPreview
 from .register import device_pointer
 from .runner import DEFAULT_MAX_CHUNK_BYTES, _Runner
-from .tables import BANKS, retarget_tables, vec3_table
+from .tables import bank_period, retarget_tables, vec3_table
 
 # How a preview frame runs per device kind (WarpRetargetPipeline.preview_form): "fused" (one frame per
 # block; on CUDA one block), "split" (CUDA: the multi-launch kernels with the update rows over several
@@ -161,8 +161,9 @@ class WarpRetargetPipeline(_Runner):
         """The fused kernel's all-level tables on the device (uploaded on first use), which the fused
         batch, its preview and the grid preview read."""
         if self._fused_tables is None:
-            # the CUDA fused kernel gathers from shared memory: entries ordered for its banks
-            banks = BANKS if self.fused is not None and self.device.is_cuda else 0
+            # the CUDA fused kernel gathers from shared memory: entries ordered for its banks (a period
+            # that divides 32 serves the one-frame preview, period 32, too)
+            banks = bank_period(self.fused.frames_per_block) if self.fused is not None and self.device.is_cuda else 0
             self._fused_tables = fused_tables(self.prediction, self.update, self.sizes, self.maps, self.map_details,
                                               self.source_neutral, self.target_neutral, self.device, banks)
         return self._fused_tables

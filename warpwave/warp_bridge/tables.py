@@ -76,6 +76,13 @@ def upload_csr(m: sp.csr_matrix, device) -> tuple:
 BANKS = 32
 
 
+def bank_period(frames_per_block: int) -> int:
+    """The index period of the fused tile's bank conflicts: two vertices' blocks of ``3 FPB`` words
+    share banks word for word where their indices agree mod ``32 / gcd(3 FPB, 32)`` (32 at 1 or 3
+    frames, 16 at 2, 8 at 4, 4 at 8)."""
+    return BANKS // int(np.gcd(3 * int(frames_per_block), BANKS))
+
+
 def spread_banks(idx: np.ndarray, w: np.ndarray, lens: np.ndarray, widths: np.ndarray,
                  banks: int = BANKS) -> tuple[np.ndarray, ...]:
     """The entries of each slice's rows reordered so that one entry position of a slice reads distinct
