@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU run of the fused tables' entry order (issue 14): the batch with the entries ordered for the
-# shared-memory banks against CSR order, alternating, at four block shapes; the production-scale
+# shared-memory banks against CSR order, alternating, at three block shapes; the production-scale
 # multi-launch batch in L2-sized frame chunks; Nsight Compute's shared-load wavefronts and bank
 # conflicts of both orders (where ncu is installed); the CUDA tests; bench/fused.py at paper scale.
 # Usage (repository root, warp and the test wheels importable, plans exported by
@@ -11,7 +11,7 @@ out=${2:?usage: bash tools/gpu_banks.sh PLANS OUT_DIR}
 mkdir -p "$out"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee "$out/gpu.txt"
 python3 -c "import warp; print('warp', warp.__version__)" | tee -a "$out/gpu.txt"
-timeout 200 python3 tools/probe_fused_batch.py "$plans" --shapes 3x512 2x512 1x1024 1x512 --banks auto 0 --rounds 2 \
+timeout 200 python3 tools/probe_fused_batch.py "$plans" --shapes 3x512 2x512 1x1024 --banks auto 0 --rounds 2 \
   | tee "$out/banks.jsonl"
 timeout 120 python3 tools/probe_l2_chunks.py "$plans" --frames 2000 --chunks 0 64 32 16 8 | tee "$out/l2_chunks.jsonl"
 if command -v ncu > /dev/null; then
