@@ -467,3 +467,19 @@ def test_tables_ordered_for_banks_keep_every_row(ict_tables):
         before = gather_rounds(plain[0], plain[1], plain[2], [n])
         after = gather_rounds(lvl, off, idx, [n])
         assert after < 0.75 * before and after < 1.3, (before, after)
+
+
+def test_bank_order_switch(monkeypatch):
+    """WARPWAVE_BANK_ORDER picks the CUDA fused tables' entry order; anything else is a clear error."""
+    from warpwave.warp_bridge.fused import BANK_ORDER, bank_order
+    from warpwave.warp_bridge.tables import bank_period
+
+    monkeypatch.delenv("WARPWAVE_BANK_ORDER", raising=False)
+    assert bank_order() is (BANK_ORDER == "on")
+    monkeypatch.setenv("WARPWAVE_BANK_ORDER", "on")
+    assert bank_order() is True
+    monkeypatch.setenv("WARPWAVE_BANK_ORDER", "yes")
+    with pytest.raises(ValueError, match="WARPWAVE_BANK_ORDER"):
+        bank_order()
+    # words per tile vertex 3 FPB: blocks agree bank for bank where indices agree mod 32 / gcd(3 FPB, 32)
+    assert [bank_period(f) for f in (1, 2, 3, 4, 8)] == [32, 16, 32, 8, 4]

@@ -29,8 +29,8 @@ def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, devi
                  ) -> "FK.FusedTables":
     """All levels' tables in one :class:`~warpwave.kernels.fused.FusedTables` (global vertex indices):
     CSR for the cpu form, sliced ELL (:func:`sliced_ell`) for the CUDA form, its entries ordered for
-    ``banks`` shared-memory banks (:func:`~.tables.spread_banks`; 0: CSR order, as the grid preview,
-    which reads global memory, and the cpu form need), widths in fours (the kernel's gathers)."""
+    ``banks`` shared-memory banks (:func:`~.tables.spread_banks`, widths in fours, the kernel's gathers;
+    0: CSR order, all the grid preview, which reads global memory, and the cpu form need)."""
     n = len(prediction)
     wide = [sp.csr_matrix((N.data, N.indices, N.indptr), shape=(N.shape[0], sizes[-1])) for N in prediction]
     p_ptr, p_idx, p_w = upload_csr(sp.vstack(wide, format="csr"), device)   # old-vertex columns are global
@@ -88,6 +88,21 @@ def cuda_auto() -> str:
 
 
 CUDA_AUTO = "fused"
+
+# Whether the CUDA fused kernel's tables come ordered for its shared-memory banks
+# (:func:`~.tables.spread_banks`). Modelled at paper scale, 2.4 -> 1.1 bank rounds per warp read
+# (tables.gather_rounds; the model gives CSR order's 2.4 where Nsight Compute measured 2.3 on an H200),
+# but not yet timed on a GPU, so off by default until it is.
+BANK_ORDER = "off"
+
+
+def bank_order() -> bool:
+    """Whether the CUDA fused kernel reads its tables ordered for the banks: :data:`BANK_ORDER`, or the
+    environment variable ``WARPWAVE_BANK_ORDER`` (``on`` | ``off``), so that one card can time both."""
+    value = os.environ.get("WARPWAVE_BANK_ORDER", BANK_ORDER)
+    if value not in ("on", "off"):
+        raise ValueError(f"WARPWAVE_BANK_ORDER must be 'on' or 'off', got {value!r}")
+    return value == "on"
 
 
 class FusedChoice:

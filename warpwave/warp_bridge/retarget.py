@@ -8,7 +8,7 @@ import warp as wp
 from ..checks import check_int
 from . import schedule
 from .arrays import array_kind, frames_shape, host_out, host_view, real_array
-from .fused import (KERNEL_CHOICES, PREVIEW_BLOCK_DIM, FusedChoice, choose_fused, enqueue_fused,
+from .fused import (KERNEL_CHOICES, PREVIEW_BLOCK_DIM, FusedChoice, bank_order, choose_fused, enqueue_fused,
                     fused_tables)
 from .graphs import PreviewGraphs
 from .grid import GridPreview
@@ -161,9 +161,10 @@ class WarpRetargetPipeline(_Runner):
         """The fused kernel's all-level tables on the device (uploaded on first use), which the fused
         batch, its preview and the grid preview read."""
         if self._fused_tables is None:
-            # the CUDA fused kernel gathers from shared memory: entries ordered for its banks (a period
-            # that divides 32 serves the one-frame preview, period 32, too)
-            banks = bank_period(self.fused.frames_per_block) if self.fused is not None and self.device.is_cuda else 0
+            # the CUDA fused kernel gathers from shared memory: entries ordered for its banks where
+            # bank_order() says so (a period that divides 32 serves the one-frame preview, period 32, too)
+            ordered = self.fused is not None and self.device.is_cuda and bank_order()
+            banks = bank_period(self.fused.frames_per_block) if ordered else 0
             self._fused_tables = fused_tables(self.prediction, self.update, self.sizes, self.maps, self.map_details,
                                               self.source_neutral, self.target_neutral, self.device, banks)
         return self._fused_tables
