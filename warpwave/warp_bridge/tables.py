@@ -195,6 +195,9 @@ def gather_rounds(lvl: np.ndarray, off: np.ndarray, idx: np.ndarray, rows, slice
     return total / max(reads, 1)
 
 
+_SLICE_BATCH = 256          # slices laid out at once by sliced_ell (its scratch: 256 x 32 x width entries)
+
+
 def sliced_ell(mats: list[sp.csr_matrix], col_offsets, slice_rows: int = 32, banks: int = 0,
                group: int = 1) -> tuple[np.ndarray, ...]:
     """The CSR matrices ``mats`` (one per level) in sliced ELL: each level's rows in slices of
@@ -224,22 +227,24 @@ def sliced_ell(mats: list[sp.csr_matrix], col_offsets, slice_rows: int = 32, ban
         row_lens[:n] = lens
         row_lens = row_lens.reshape(slices, slice_rows)
         widths = -(-row_lens.max(1) // group) * group                      # (slices,)
-        width = int(widths.max())
-        rows = np.arange(slices * slice_rows).reshape(slices, slice_rows)
-        start = m.indptr[np.minimum(rows, n)]                            # (slices, R)
-        e = np.arange(width)[None, None, :]
-        src = np.minimum(start[:, :, None] + np.minimum(e, np.maximum(row_lens - 1, 0)[:, :, None]),
-                         max(m.nnz - 1, 0))
-        bi = np.where(row_lens[:, :, None] > 0, m.indices[src] + c0, 0) if m.nnz else np.zeros(src.shape, np.int64)
-        bw = np.where(e < row_lens[:, :, None], m.data[src], 0.0) if m.nnz else np.zeros(src.shape)
-        if banks and width:
-            bi, bw = spread_banks(bi.astype(np.int64), bw, row_lens, widths, banks)   # (slices, width, R)
-        else:
-            bi, bw = bi.transpose(0, 2, 1), bw.transpose(0, 2, 1)
-        for k in range(slices):
-            idx.append(bi[k, :widths[k]].ravel())
-            w.append(bw[k, :widths[k]].ravel())
-            offs.append(offs[-1] + int(widths[k]) * slice_rows)
+        for s0 in range(0, slices, _SLICE_BATCH):                         # bounded scratch per batch
+            s1 = min(slices, s0 + _SLICE_BATCH)
+            rl, wd = row_lens[s0:s1], widths[s0:s1]
+            width = int(wd.max())
+            rows = np.arange(s0 * slice_rows, s1 * slice_rows).reshape(s1 - s0, slice_rows)
+            start = m.indptr[np.minimum(rows, n)]                        # (batch, R)
+            e = np.arange(width)[None, None, :]
+            src = np.minimum(start[:, :, None] + np.minimum(e, np.maximum(rl - 1, 0)[:, :, None]), max(m.nnz - 1, 0))
+            bi = np.where(rl[:, :, None] > 0, m.indices[src] + c0, 0) if m.nnz else np.zeros(src.shape, np.int64)
+            bw = np.where(e < rl[:, :, None], m.data[src], 0.0) if m.nnz else np.zeros(src.shape)
+            if banks and width:
+                bi, bw = spread_banks(bi.astype(np.int64), bw, rl, wd, banks)   # (batch, width, R)
+            else:
+                bi, bw = bi.transpose(0, 2, 1), bw.transpose(0, 2, 1)
+            for k in range(s1 - s0):
+                idx.append(bi[k, :wd[k]].ravel())
+                w.append(bw[k, :wd[k]].ravel())
+                offs.append(offs[-1] + int(wd[k]) * slice_rows)
     cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts and sum(map(len, parts)) else np.zeros(1, dt)  # noqa: E731
     return (np.asarray(lvl, np.int32), np.asarray(offs, np.int32), cat(idx, np.int32), cat(w, np.float32))
 
@@ -308,4 +313,3 @@ def retarget_tables(device, source_neutral: wp.array | None = None, maps: wp.arr
     t.target_neutral = no_vec3 if target_neutral is None else target_neutral
     t.target_residual = no_vec3 if target_residual is None else target_residual
     return t
-
