@@ -16,7 +16,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import warp as wp  # noqa: E402
 
 from bench.fused import Plan, fused_pipeline  # noqa: E402
-from warpwave.warp_bridge.fused import fused_tables  # noqa: E402
 
 
 def main(argv):
@@ -27,8 +26,7 @@ def main(argv):
     wp.init()
     p = fused_pipeline(plan, "cuda:0", layout, frames_per_block=fpb, block_dim=bd)
     if len(argv) > 5:
-        p._fused_tables = fused_tables(p.prediction, p.update, p.sizes, p.maps, p.map_details, p.source_neutral,
-                                       p.target_neutral, p.device, int(argv[5]))
+        p._fused_tables = p._level_tables(int(argv[5]))
     x = wp.array(plan.frames(frames), dtype=wp.vec3, device="cuda:0")
     y = wp.empty_like(x)
     for _ in range(4):

@@ -19,7 +19,6 @@ import warp as wp  # noqa: E402
 
 from bench.fused import Plan, copy_bandwidth, fused_pipeline  # noqa: E402
 from bench.timing import measure  # noqa: E402
-from warpwave.warp_bridge.fused import fused_tables  # noqa: E402
 from warpwave.warp_bridge.tables import bank_period, gather_rounds  # noqa: E402
 
 
@@ -62,8 +61,7 @@ def main(argv=None):
         fpb, bd = (int(v) for v in shape.split("x"))
         p = fused_pipeline(plan, dev, "slice", fpb, bd)
         orders = [bank_period(fpb) if b == "auto" else int(b) for b in a.banks]
-        tables = {banks: fused_tables(p.prediction, p.update, p.sizes, p.maps, p.map_details, p.source_neutral,
-                                      p.target_neutral, dev, banks) for banks in orders}
+        tables = {banks: p._level_tables(banks) for banks in orders}
         for _ in range(a.rounds):
             for banks in orders:
                 p._fused_tables = tables[banks]

@@ -22,6 +22,7 @@ import warp as wp  # noqa: E402
 
 from bench.fused import Plan, copy_bandwidth  # noqa: E402
 from bench.timing import measure  # noqa: E402
+from warpwave.warp_bridge.device import WarpArrays  # noqa: E402
 
 
 def main(argv=None):
@@ -44,21 +45,21 @@ def main(argv=None):
     floor_s = a.frames * plan.vertices * 24 / bw
     l2 = getattr(dev, "l2_cache_size", None)
 
-    def run(chunk):
-        step = chunk or a.frames
-        for s in range(0, a.frames, step):
-            p._enqueue(x[s:s + step], y[s:s + step], None)
-
     for chunk in a.chunks:
+        # the device-resident adapter's own chunk loop, at this chunk size (None: all frames at once)
+        chunks = WarpArrays(dev, chunk or None)
         xs = wp.array(few, dtype=wp.vec3, device=dev)
         ys = wp.empty_like(xs)
-        for s in range(0, len(few), chunk or len(few)):
-            p._enqueue(xs[s:s + (chunk or len(few))], ys[s:s + (chunk or len(few))], None)
+        chunks.enqueue_chunks(xs, ys, len(few), plan.vertices, p._enqueue)
         err = float(abs(ys.numpy() - ref).max())
-        forms = [("python", lambda c=chunk: run(c))]
+
+        def run(chunks=chunks):
+            chunks.enqueue_chunks(x, y, a.frames, plan.vertices, p._enqueue)
+
+        forms = [("python", run)]
         if dev.is_cuda:
             with wp.ScopedCapture(device=dev) as cap:
-                run(chunk)
+                run()
             forms.append(("graph", lambda g=cap.graph: wp.capture_launch(g)))
         for form, fn in forms:
             m = measure(fn, sync=lambda: wp.synchronize_device(dev), budget_s=1.0, min_repeats=5, max_repeats=30)

@@ -12,7 +12,7 @@ import warp as wp
 
 from ..checks import check_int
 from .launch import kernel_inputs
-from .tables import sliced_ell, upload_csr
+from .tables import GATHERS_IN_FLIGHT, sliced_ell, upload_csr
 
 try:        # the fused kernels need Warp's tile API (tile_scatter_masked, block_dim); older Warp: multi
     from ..kernels import fused as FK
@@ -54,7 +54,8 @@ def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, devi
     t.u_idx = wp.array(u_idx.astype(np.int32), dtype=wp.int32, device=device)
     t.u_w = wp.array(u_w.astype(np.float32), dtype=wp.float32, device=device)
     for name, mats, cols in (("pe", prediction, [0] * n), ("ue", update, sizes[:-1])):
-        arrays = sliced_ell([sp.csr_matrix(m) for m in mats], cols, int(FK.SLICE), banks, 4 if banks else 1)
+        arrays = sliced_ell([sp.csr_matrix(m) for m in mats], cols, int(FK.SLICE), banks,
+                            GATHERS_IN_FLIGHT if banks else 1)
         for suffix, a in zip(("lvl", "off", "idx", "w"), arrays):
             setattr(t, f"{name}_{suffix}", wp.array(a, dtype=wp.float32 if suffix == "w" else wp.int32, device=device))
     t.maps, t.map_details, t.s0, t.t0, t.num_levels = maps, int(map_details), s0, t0, n

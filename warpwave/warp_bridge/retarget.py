@@ -164,10 +164,14 @@ class WarpRetargetPipeline(_Runner):
             # the CUDA fused kernel gathers from shared memory: entries ordered for its banks where
             # bank_order() says so (a period that divides 32 serves the one-frame preview, period 32, too)
             ordered = self.fused is not None and self.device.is_cuda and bank_order()
-            banks = bank_period(self.fused.frames_per_block) if ordered else 0
-            self._fused_tables = fused_tables(self.prediction, self.update, self.sizes, self.maps, self.map_details,
-                                              self.source_neutral, self.target_neutral, self.device, banks)
+            self._fused_tables = self._level_tables(bank_period(self.fused.frames_per_block) if ordered else 0)
         return self._fused_tables
+
+    def _level_tables(self, banks: int):
+        """New all-level tables with their entries ordered for ``banks`` banks (0: CSR order); the probes
+        time one order against another on one pipeline."""
+        return fused_tables(self.prediction, self.update, self.sizes, self.maps, self.map_details,
+                            self.source_neutral, self.target_neutral, self.device, banks)
 
     def _enqueue_fused(self, src, dst, record, slot: int = 0, fz: FusedChoice | None = None):
         """One launch, one block per ``frames_per_block`` frames (:mod:`warpwave.kernels.fused`)."""

@@ -74,6 +74,9 @@ def upload_csr(m: sp.csr_matrix, device) -> tuple:
 # broadcast). Entries in CSR order measured 2.3 rounds per read on an H200 (Nsight Compute: 57% of the
 # shared wavefronts were conflicts); ordered by :func:`spread_banks` they come close to one.
 BANKS = 32
+# Entries the fused kernel's gather issues at once (kernels/fused.py: ``gather``): ordered tables come in
+# widths of this many, and the model counts the reads it makes.
+GATHERS_IN_FLIGHT = 4
 
 
 def bank_period(frames_per_block: int) -> int:
@@ -173,7 +176,7 @@ def spread_banks(idx: np.ndarray, w: np.ndarray, lens: np.ndarray, widths: np.nd
 
 
 def gather_rounds(lvl: np.ndarray, off: np.ndarray, idx: np.ndarray, rows, slice_rows: int = 32,
-                  banks: int = BANKS, group: int = 4) -> float:
+                  banks: int = BANKS, group: int = GATHERS_IN_FLIGHT) -> float:
     """Shared-memory rounds per warp read of sliced-ELL tables, as the fused kernel reads them: the mean
     over every slice and every entry position it reads (in ``group``s, the last entry repeated) of the
     most distinct vertices among the slice's real rows whose indices agree mod ``banks`` (1: no bank
