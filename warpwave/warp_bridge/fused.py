@@ -91,10 +91,11 @@ def cuda_auto() -> str:
 CUDA_AUTO = "fused"
 
 # Whether the CUDA fused kernel's tables come ordered for its shared-memory banks
-# (:func:`~.tables.spread_banks`). Modelled at paper scale, 2.4 -> 1.1 bank rounds per warp read
-# (tables.gather_rounds; the model gives CSR order's 2.4 where Nsight Compute measured 2.3 on an H200),
-# but not yet timed on a GPU, so off by default until it is.
-BANK_ORDER = "off"
+# (:func:`~.tables.spread_banks`). Measured on an H200 (2026-12-24, tools/gpu_banks.sh, paper scale, 100k
+# frames, the orders alternating twice): 3 x 512 30.3 against 36.1-36.2 ms, 2 x 512 30.9 against 36.1-36.3,
+# 1 x 1024 48.6 against 51.2; Nsight Compute's shared-load bank conflicts 295 M -> 24 M and wavefronts
+# 521 M -> 250 M for 10k frames (the model, tables.gather_rounds: 2.4 -> 1.1 rounds per read).
+BANK_ORDER = "on"
 
 
 def bank_order() -> bool:
