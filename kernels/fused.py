@@ -59,7 +59,9 @@ _VERTEX_BYTES = 12
 # Rows per slice of the CUDA kernels' sliced-ELL tables: one warp's rows, so a warp's read of entry e of
 # its 32 rows is one 128-byte line instead of 32 lines of 32 rows' own CSR ranges.
 SLICE = wp.constant(32)
-LAYOUTS = ("slice", "csr")
+# "slice": sliced ELL read by the Warp gather below; "native": the same tables read by a C++ gather over
+# raw pointers (_TILE_GATHER; "prefetch": _TILE_GATHER_PREFETCH); "csr": each lane walks its own CSR row (kept to time the layouts on one card).
+LAYOUTS = ("slice", "native", "prefetch", "csr")
 
 
 def tile_bytes(capacity: int, frames_per_block: int) -> int:
@@ -118,6 +120,76 @@ def _slice_span(off: wp.array(dtype=wp.int32), level_slice: int, k: int):
 # frames): H100 3 x 512 36.8 against 40.7 ms, 2 x 512 38.8 against 42.8; H200 36.2 against 40.0 and
 # 36.0 against 39.2.
 _TILE_PUT = "if (ok) { buf.data(wp::tile_coord(i)) = x; }"
+
+# The sliced-ELL gather of the CUDA form in C++: the same sums as ``gather`` in the same order (one
+# product, then one add, per entry and word, so nvcc contracts them as it does Warp's code and the cpu
+# form adds them unfused as Warp's does), over raw pointers. Warp's array and tile indexing wraps
+# negative indices and widens every offset to 64 bits: about 20 integer instructions per entry of a
+# 3-frame row beside its 9 shared loads and 9 FMAs (the PTX of the "slice" form). Needs the rows'
+# widths in fours (fused_tables lays them out so: tables.GATHERS_IN_FLIGHT), so no entry is clamped.
+_TILE_GATHER = """
+const wp::int32* __restrict__ ip = idx.data;
+const wp::float32* __restrict__ wq = w.data;
+const auto* __restrict__ v = &buf.data(wp::tile_coord(0));
+auto s = acc;
+for (int e = first; e < end; e += 4 * stride) {
+    const int ja = ip[e], jb = ip[e + stride], jc = ip[e + 2 * stride], jd = ip[e + 3 * stride];
+    const float wa = wq[e], wb = wq[e + stride], wc = wq[e + 2 * stride], wd = wq[e + 3 * stride];
+    const auto& a = v[ja];
+    const auto& b = v[jb];
+    const auto& c = v[jc];
+    const auto& d = v[jd];
+    for (int q = 0; q < NF; ++q) {
+        for (int k = 0; k < 3; ++k) {
+            float t = wa * a.data[q][k];
+            float x = s.data[q][k] + t;
+            t = wb * b.data[q][k];
+            x = x + t;
+            t = wc * c.data[q][k];
+            x = x + t;
+            t = wd * d.data[q][k];
+            s.data[q][k] = x + t;
+        }
+    }
+}
+return s;
+"""
+
+# The same sums with the next four entries' (index, weight) loads issued before this four's products
+# (a row's loads wait on L2; measured against _TILE_GATHER on a card, tools/probe_fused_batch.py).
+_TILE_GATHER_PREFETCH = """
+const wp::int32* __restrict__ ip = idx.data;
+const wp::float32* __restrict__ wq = w.data;
+const auto* __restrict__ v = &buf.data(wp::tile_coord(0));
+auto s = acc;
+if (first >= end) return s;
+int ja = ip[first], jb = ip[first + stride], jc = ip[first + 2 * stride], jd = ip[first + 3 * stride];
+float wa = wq[first], wb = wq[first + stride], wc = wq[first + 2 * stride], wd = wq[first + 3 * stride];
+for (int e = first; e < end; e += 4 * stride) {
+    const int n = (e + 4 * stride < end) ? e + 4 * stride : e;     // the last four reload themselves
+    const int na = ip[n], nb = ip[n + stride], nc = ip[n + 2 * stride], nd = ip[n + 3 * stride];
+    const float nwa = wq[n], nwb = wq[n + stride], nwc = wq[n + 2 * stride], nwd = wq[n + 3 * stride];
+    const auto& a = v[ja];
+    const auto& b = v[jb];
+    const auto& c = v[jc];
+    const auto& d = v[jd];
+    for (int q = 0; q < NF; ++q) {
+        for (int k = 0; k < 3; ++k) {
+            float t = wa * a.data[q][k];
+            float x = s.data[q][k] + t;
+            t = wb * b.data[q][k];
+            x = x + t;
+            t = wc * c.data[q][k];
+            x = x + t;
+            t = wd * d.data[q][k];
+            s.data[q][k] = x + t;
+        }
+    }
+    ja = na; jb = nb; jc = nc; jd = nd;
+    wa = nwa; wb = nwb; wc = nwc; wd = nwd;
+}
+return s;
+"""
 
 
 @wp.func_native("WP_TILE_SYNC();")
@@ -189,27 +261,30 @@ def _make(fpb: int, capacities):
         row = tb.u_off[j] + i
         return gather_mapped(buf, tb.u_idx, tb.u_w, tb.maps, tb.u_ptr[row], tb.u_ptr[row + 1], 1, acc)
 
-    def p_row_slice(buf: Any, tb: FusedTables, j: int, k: int, acc: Block):
-        first, end = _slice_span(tb.pe_off, tb.pe_lvl[j], k)
-        return gather(buf, tb.pe_idx, tb.pe_w, first, end, SLICE, acc)
+    def slice_readers(gather, suffix: str):
+        """The sliced-ELL row readers (entries :data:`SLICE` apart) over one gather of the CUDA form."""
+        def p_row_slice(buf: Any, tb: FusedTables, j: int, k: int, acc: Block):
+            first, end = _slice_span(tb.pe_off, tb.pe_lvl[j], k)
+            return gather(buf, tb.pe_idx, tb.pe_w, first, end, SLICE, acc)
 
-    def u_row_slice(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
-        first, end = _slice_span(tb.ue_off, tb.ue_lvl[j], i)
-        return gather(buf, tb.ue_idx, tb.ue_w, first, end, SLICE, acc)
+        def u_row_slice(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
+            first, end = _slice_span(tb.ue_off, tb.ue_lvl[j], i)
+            return gather(buf, tb.ue_idx, tb.ue_w, first, end, SLICE, acc)
 
-    def u_row_mapped_slice(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
-        first, end = _slice_span(tb.ue_off, tb.ue_lvl[j], i)
-        return gather_mapped(buf, tb.ue_idx, tb.ue_w, tb.maps, first, end, SLICE, acc)
+        def u_row_mapped_slice(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
+            first, end = _slice_span(tb.ue_off, tb.ue_lvl[j], i)
+            return gather_mapped(buf, tb.ue_idx, tb.ue_w, tb.maps, first, end, SLICE, acc)
 
-    readers = {}
-    for layout, fns in (("csr", (p_row_csr, u_row_csr, u_row_mapped_csr)),
-                        ("slice", (p_row_slice, u_row_slice, u_row_mapped_slice))):
-        readers[layout] = tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}") for fn in fns)
+        return tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}{suffix}")
+                     for fn in (p_row_slice, u_row_slice, u_row_mapped_slice))
 
-    def make_body(put, sync, suffix: str, layout: str):
+    readers = {"csr": tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}") for fn in (p_row_csr, u_row_csr, u_row_mapped_csr)),
+               "slice": slice_readers(gather, "")}
+
+    def make_body(put, sync, suffix: str, row_readers):
         """The stages of one block, written once, with the vertex writer ``put`` of one buffer kind,
-        the block barrier ``sync`` that ends each stage and the row readers of one table ``layout``."""
-        p_row, u_row, u_row_mapped = readers[layout]
+        the block barrier ``sync`` that ends each stage and the row readers of one table layout."""
+        p_row, u_row, u_row_mapped = row_readers
 
         def run_block(buf: Any, src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), tb: FusedTables,
                       block: int, lane: int, bd: int):
@@ -321,7 +396,7 @@ def _make(fpb: int, capacities):
 
         return wp.func(run_block, name=f"run_block_f{fpb}_{suffix}")
 
-    run_block = make_body(put, _no_sync, "cpu", "csr")
+    run_block = make_body(put, _no_sync, "cpu", readers["csr"])
 
     def retarget_cpu(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), tb: FusedTables,
                      scratch: wp.array2d(dtype=Block), slot: int):
@@ -332,9 +407,11 @@ def _make(fpb: int, capacities):
                                  enable_backward=False)}
     for capacity in capacities:
         tile_put = _tile_put(capacity, fpb, Block)
+        forms = dict(readers, **{name: slice_readers(_tile_gather(capacity, fpb, Block, code), f"_c{capacity}_{name}")
+                                 for name, code in (("native", _TILE_GATHER), ("prefetch", _TILE_GATHER_PREFETCH))})
         for layout in LAYOUTS:
             kernels[capacity, layout] = _make_tiled(capacity, fpb, Block, layout,
-                                                    make_body(tile_put, block_sync, f"c{capacity}_{layout}", layout))
+                                                    make_body(tile_put, block_sync, f"c{capacity}_{layout}", forms[layout]))
     return kernels
 
 
@@ -346,6 +423,19 @@ def _tile_put(capacity: int, fpb: int, Block):
 
     put.__qualname__ = f"put_f{fpb}_c{capacity}"
     return wp.func_native(_TILE_PUT)(put)
+
+
+def _tile_gather(capacity: int, fpb: int, Block, snippet: str):
+    snippet = snippet.replace("NF", str(fpb))
+
+    # the decorator form: Warp takes a native function's return type only under @wp.func_native
+    @wp.func_native(snippet)
+    def gather(buf: wp.tile(dtype=Block, shape=(capacity,)), idx: wp.array(dtype=wp.int32),
+               w: wp.array(dtype=wp.float32), first: int, end: int, stride: int, acc: Block) -> Block:
+        """``acc + sum_e w_e buf[idx_e]`` over a sliced-ELL row (widths in fours), in C++."""
+        ...
+
+    return gather
 
 
 def _make_tiled(capacity: int, fpb: int, Block, layout: str, run_block):
@@ -373,7 +463,7 @@ def retarget_kernel(capacity: int | str, frames_per_block: int, layout: str = "s
         scratch, slot])`` with ``scratch`` a (slots, V_n) array of :func:`block_type` and ``slot`` the
         row this launch may use (concurrent launches need distinct rows).
     layout : the tables the CUDA form reads, ``"slice"`` (sliced ELL, the default: a warp's 32 rows
-        interleaved) or ``"csr"`` (each lane walks its own row; kept to time the two on one card). The
+        interleaved), ``"native"`` (the same tables, rows' widths in fours, read by a C++ gather) or ``"csr"`` (each lane walks its own row; kept to time the two on one card). The
         cpu form reads CSR.
 
     ``src``, ``dst``: (F, V_n) vec3 float32; they may be the same array (a block reads its frames

@@ -6,7 +6,9 @@ vertex-frame at the measured device copy bandwidth) and the worst error against 
 ``--banks auto 0``: the fused tables' entries ordered for the shape's shared-memory banks (the
 pipeline's CUDA default, :func:`warpwave.warp_bridge.tables.bank_period`) and in CSR order, timed in
 turn for each shape (``--rounds`` times, alternating).
+``--layouts slice native prefetch``: the CUDA forms (Warp's gather, the C++ gathers) in turn, on the same tables.
 Usage: python tools/probe_fused_batch.py PLANS_DIR [--frames 100000] [--shapes 3x512 2x512] [--banks auto 0]
+       [--layouts slice native] [--rounds 2]
 """
 import argparse
 import json
@@ -41,10 +43,21 @@ def main(argv=None):
     ap.add_argument("--banks", nargs="+", default=["auto"],
                     help="table entry orders to time in turn: fused_tables' banks (0: CSR order) or auto, "
                          "the pipeline's (bank_period of the shape's frames per block)")
-    ap.add_argument("--rounds", type=int, default=1, help="alternating rounds over --banks")
+    ap.add_argument("--layouts", nargs="+", default=["slice"],
+                    help="CUDA forms of the fused kernel to time in turn (kernels/fused.py LAYOUTS but csr)")
+    ap.add_argument("--max-block-dim", default=None, metavar="FPB:N",
+                    help="rebuild the kernels of FPB frames per block for up to N threads (registers capped "
+                         "at 65536 / N), e.g. 3:1024; in this process only")
+    ap.add_argument("--rounds", type=int, default=1, help="alternating rounds over --layouts x --banks")
     ap.add_argument("--device", default="cuda:0", help="cpu: a dry run of the script (the cpu form reads CSR)")
     a = ap.parse_args(argv)
     wp.init()
+    if a.max_block_dim:
+        from warpwave.kernels import fused as FK
+
+        fpb, n = (int(v) for v in a.max_block_dim.split(":"))
+        FK.MAX_BLOCK_DIM[fpb] = n
+        FK._KERNELS[fpb] = FK._make(fpb, FK.CAPACITIES)
     dev = wp.get_device(a.device)
     modelled = {}
     plan = Plan(a.plans / "plan-paper.npz")
@@ -59,23 +72,25 @@ def main(argv=None):
     ref = plan.reference(few)
     for shape in a.shapes:
         fpb, bd = (int(v) for v in shape.split("x"))
-        p = fused_pipeline(plan, dev, "slice", fpb, bd)
+        pipes = {layout: fused_pipeline(plan, dev, layout, fpb, bd) for layout in a.layouts}
         orders = [bank_period(fpb) if b == "auto" else int(b) for b in a.banks]
-        tables = {banks: p._level_tables(banks) for banks in orders}
+        tables = {banks: pipes[a.layouts[0]]._level_tables(banks) for banks in orders}
         for _ in range(a.rounds):
-            for banks in orders:
-                p._fused_tables = tables[banks]
-                if (banks, fpb) not in modelled:
-                    modelled[banks, fpb] = rounds(p._fused_tables, p.sizes, bank_period(fpb))
-                err = float(abs(p.retarget(few) - ref).max())
-                m = measure(lambda: p._enqueue(x, y, None), sync=lambda: wp.synchronize_device(dev), budget_s=1.0,
-                            min_repeats=5, max_repeats=30)
-                floor_s = a.frames * plan.vertices * 24 / bw
-                print(json.dumps(dict(build=a.label, shape=shape, banks=banks, frames=a.frames,
-                                      rounds_per_read=modelled[banks, fpb],
-                                      ms=1e3 * m["median_s"], min_ms=1e3 * m["min_s"],
-                                      fraction_of_floor=floor_s / m["median_s"],
-                                      max_err=err, gpu=dev.name, copy_bandwidth_Bps=bw)), flush=True)
+            for layout in a.layouts:
+                p = pipes[layout]
+                for banks in orders:
+                    p._fused_tables = tables[banks]
+                    if (banks, fpb) not in modelled:
+                        modelled[banks, fpb] = rounds(p._fused_tables, p.sizes, bank_period(fpb))
+                    err = float(abs(p.retarget(few) - ref).max())
+                    m = measure(lambda: p._enqueue(x, y, None), sync=lambda: wp.synchronize_device(dev),
+                                budget_s=1.0, min_repeats=5, max_repeats=30)
+                    floor_s = a.frames * plan.vertices * 24 / bw
+                    print(json.dumps(dict(build=a.label, shape=shape, layout=layout, banks=banks, frames=a.frames,
+                                          rounds_per_read=modelled[banks, fpb],
+                                          ms=1e3 * m["median_s"], min_ms=1e3 * m["min_s"],
+                                          fraction_of_floor=floor_s / m["median_s"],
+                                          max_err=err, gpu=dev.name, copy_bandwidth_Bps=bw)), flush=True)
 
 
 if __name__ == "__main__":

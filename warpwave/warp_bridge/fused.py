@@ -19,10 +19,10 @@ try:        # the fused kernels need Warp's tile API (tile_scatter_masked, block
 except (AttributeError, TypeError, ImportError):      # pragma: no cover - depends on the Warp version
     FK = None
 
-# The tables the CUDA form reads (the kernel module's list): sliced ELL ("slice", the default) or CSR
-# ("csr", kept to time the two on one card). A form with one lane per frame (48721ab) measured slower on
+# The tables the CUDA form reads (the kernel module's list): sliced ELL ("slice", the default; "native",
+# the same tables read by a C++ gather) or CSR ("csr", kept to time the layouts on one card). A form with one lane per frame (48721ab) measured slower on
 # an H200 and was removed.
-LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "csr")
+LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "native", "csr")
 
 
 def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, device, banks: int = 0
@@ -54,8 +54,8 @@ def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, devi
     t.u_idx = wp.array(u_idx.astype(np.int32), dtype=wp.int32, device=device)
     t.u_w = wp.array(u_w.astype(np.float32), dtype=wp.float32, device=device)
     for name, mats, cols in (("pe", prediction, [0] * n), ("ue", update, sizes[:-1])):
-        arrays = sliced_ell([sp.csr_matrix(m) for m in mats], cols, int(FK.SLICE), banks,
-                            GATHERS_IN_FLIGHT if banks else 1)
+        # widths in fours: the kernels gather four entries at a time (the native gather clamps none)
+        arrays = sliced_ell([sp.csr_matrix(m) for m in mats], cols, int(FK.SLICE), banks, GATHERS_IN_FLIGHT)
         for suffix, a in zip(("lvl", "off", "idx", "w"), arrays):
             setattr(t, f"{name}_{suffix}", wp.array(a, dtype=wp.float32 if suffix == "w" else wp.int32, device=device))
     t.maps, t.map_details, t.s0, t.t0, t.num_levels = maps, int(map_details), s0, t0, n
