@@ -19,10 +19,10 @@ try:        # the fused kernels need Warp's tile API (tile_scatter_masked, block
 except (AttributeError, TypeError, ImportError):      # pragma: no cover - depends on the Warp version
     FK = None
 
-# The tables the CUDA form reads (the kernel module's list): sliced ELL ("slice", the default; "native",
-# the same tables read by a C++ gather) or CSR ("csr", kept to time the layouts on one card). A form with one lane per frame (48721ab) measured slower on
-# an H200 and was removed.
-LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "native", "csr")
+# The tables the CUDA form reads (the kernel module's list): sliced ELL ("slice", the default; "native"
+# and "prefetch", the same tables read by a C++ gather) or CSR ("csr", kept to time the layouts on one
+# card). A form with one lane per frame (48721ab) measured slower on an H200 and was removed.
+LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "native", "prefetch", "csr")
 
 
 def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, device, banks: int = 0
