@@ -59,9 +59,10 @@ _VERTEX_BYTES = 12
 # Rows per slice of the CUDA kernels' sliced-ELL tables: one warp's rows, so a warp's read of entry e of
 # its 32 rows is one 128-byte line instead of 32 lines of 32 rows' own CSR ranges.
 SLICE = wp.constant(32)
-# "slice": sliced ELL read by the Warp gather below; "native": the same tables read by a C++ gather over
-# raw pointers (_TILE_GATHER; "prefetch": _TILE_GATHER_PREFETCH); "csr": each lane walks its own CSR row (kept to time the layouts on one card).
-LAYOUTS = ("slice", "native", "prefetch", "csr")
+# "native": sliced ELL read by a C++ gather over raw pointers (_TILE_GATHER, the CUDA default); "slice":
+# the same tables read by the Warp gather below; "csr": each lane walks its own CSR row (the last two
+# kept to time the forms on one card).
+LAYOUTS = ("slice", "native", "csr")
 
 
 def tile_bytes(capacity: int, frames_per_block: int) -> int:
@@ -125,8 +126,12 @@ _TILE_PUT = "if (ok) { buf.data(wp::tile_coord(i)) = x; }"
 # product, then one add, per entry and word, so nvcc contracts them as it does Warp's code and the cpu
 # form adds them unfused as Warp's does), over raw pointers. Warp's array and tile indexing wraps
 # negative indices and widens every offset to 64 bits: about 20 integer instructions per entry of a
-# 3-frame row beside its 9 shared loads and 9 FMAs (the PTX of the "slice" form). Needs the rows'
-# widths in fours (fused_tables lays them out so: tables.GATHERS_IN_FLIGHT), so no entry is clamped.
+# 3-frame row beside its 9 shared loads and 9 FMAs (the PTX of the "slice" form: 170 instructions per
+# four entries, this one 89). Needs the rows' widths in fours (fused_tables lays them out so:
+# tables.GATHERS_IN_FLIGHT), so no entry is clamped. Measured on an H200 (2026-12-24, paper scale, 100k
+# frames, tools/gpu_gather.sh): 2 x 512 23.9 against 30.3 ms, 3 x 512 26.9 against 30.1; Nsight Compute
+# counts 0.81 G instructions against 1.30 G at 3 x 512. Issuing the next four entries' loads before this
+# four's sums measured slower (24.5 / 28.1 ms) and was dropped.
 _TILE_GATHER = """
 const wp::int32* __restrict__ ip = idx.data;
 const wp::float32* __restrict__ wq = w.data;
@@ -151,42 +156,6 @@ for (int e = first; e < end; e += 4 * stride) {
             s.data[q][k] = x + t;
         }
     }
-}
-return s;
-"""
-
-# The same sums with the next four entries' (index, weight) loads issued before this four's products
-# (a row's loads wait on L2; measured against _TILE_GATHER on a card, tools/probe_fused_batch.py).
-_TILE_GATHER_PREFETCH = """
-const wp::int32* __restrict__ ip = idx.data;
-const wp::float32* __restrict__ wq = w.data;
-const auto* __restrict__ v = &buf.data(wp::tile_coord(0));
-auto s = acc;
-if (first >= end) return s;
-int ja = ip[first], jb = ip[first + stride], jc = ip[first + 2 * stride], jd = ip[first + 3 * stride];
-float wa = wq[first], wb = wq[first + stride], wc = wq[first + 2 * stride], wd = wq[first + 3 * stride];
-for (int e = first; e < end; e += 4 * stride) {
-    const int n = (e + 4 * stride < end) ? e + 4 * stride : e;     // the last four reload themselves
-    const int na = ip[n], nb = ip[n + stride], nc = ip[n + 2 * stride], nd = ip[n + 3 * stride];
-    const float nwa = wq[n], nwb = wq[n + stride], nwc = wq[n + 2 * stride], nwd = wq[n + 3 * stride];
-    const auto& a = v[ja];
-    const auto& b = v[jb];
-    const auto& c = v[jc];
-    const auto& d = v[jd];
-    for (int q = 0; q < NF; ++q) {
-        for (int k = 0; k < 3; ++k) {
-            float t = wa * a.data[q][k];
-            float x = s.data[q][k] + t;
-            t = wb * b.data[q][k];
-            x = x + t;
-            t = wc * c.data[q][k];
-            x = x + t;
-            t = wd * d.data[q][k];
-            s.data[q][k] = x + t;
-        }
-    }
-    ja = na; jb = nb; jc = nc; jd = nd;
-    wa = nwa; wb = nwb; wc = nwc; wd = nwd;
 }
 return s;
 """
@@ -278,7 +247,8 @@ def _make(fpb: int, capacities):
         return tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}{suffix}")
                      for fn in (p_row_slice, u_row_slice, u_row_mapped_slice))
 
-    readers = {"csr": tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}") for fn in (p_row_csr, u_row_csr, u_row_mapped_csr)),
+    readers = {"csr": tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}")
+                            for fn in (p_row_csr, u_row_csr, u_row_mapped_csr)),
                "slice": slice_readers(gather, "")}
 
     def make_body(put, sync, suffix: str, row_readers):
@@ -407,11 +377,10 @@ def _make(fpb: int, capacities):
                                  enable_backward=False)}
     for capacity in capacities:
         tile_put = _tile_put(capacity, fpb, Block)
-        forms = dict(readers, **{name: slice_readers(_tile_gather(capacity, fpb, Block, code), f"_c{capacity}_{name}")
-                                 for name, code in (("native", _TILE_GATHER), ("prefetch", _TILE_GATHER_PREFETCH))})
+        forms = dict(readers, native=slice_readers(_tile_gather(capacity, fpb, Block), f"_c{capacity}_native"))
         for layout in LAYOUTS:
-            kernels[capacity, layout] = _make_tiled(capacity, fpb, Block, layout,
-                                                    make_body(tile_put, block_sync, f"c{capacity}_{layout}", forms[layout]))
+            body = make_body(tile_put, block_sync, f"c{capacity}_{layout}", forms[layout])
+            kernels[capacity, layout] = _make_tiled(capacity, fpb, Block, layout, body)
     return kernels
 
 
@@ -425,8 +394,8 @@ def _tile_put(capacity: int, fpb: int, Block):
     return wp.func_native(_TILE_PUT)(put)
 
 
-def _tile_gather(capacity: int, fpb: int, Block, snippet: str):
-    snippet = snippet.replace("NF", str(fpb))
+def _tile_gather(capacity: int, fpb: int, Block):
+    snippet = _TILE_GATHER.replace("NF", str(fpb))
 
     # the decorator form: Warp takes a native function's return type only under @wp.func_native
     @wp.func_native(snippet)
@@ -454,7 +423,7 @@ def _make_tiled(capacity: int, fpb: int, Block, layout: str, run_block):
 _KERNELS = {f: _make(f, CAPACITIES) for f in FRAMES_PER_BLOCK}
 
 
-def retarget_kernel(capacity: int | str, frames_per_block: int, layout: str = "slice") -> wp.Kernel:
+def retarget_kernel(capacity: int | str, frames_per_block: int, layout: str = "native") -> wp.Kernel:
     """The fused retarget kernel for ``frames_per_block`` frames per block.
 
     capacity : a tile capacity of :data:`CAPACITIES` (CUDA; launch with ``wp.launch_tiled(kernel,
@@ -462,9 +431,10 @@ def retarget_kernel(capacity: int | str, frames_per_block: int, layout: str = "s
         cpu form, ``wp.launch(kernel, dim=ceil(F / frames_per_block), inputs=[src, dst, tables,
         scratch, slot])`` with ``scratch`` a (slots, V_n) array of :func:`block_type` and ``slot`` the
         row this launch may use (concurrent launches need distinct rows).
-    layout : the tables the CUDA form reads, ``"slice"`` (sliced ELL, the default: a warp's 32 rows
-        interleaved), ``"native"`` (the same tables, rows' widths in fours, read by a C++ gather) or ``"csr"`` (each lane walks its own row; kept to time the two on one card). The
-        cpu form reads CSR.
+    layout : the tables the CUDA form reads and how: ``"native"`` (sliced ELL, a warp's 32 rows
+        interleaved, rows' widths in fours, read by a C++ gather; the bridge's default), ``"slice"`` (the
+        same tables read by Warp code) or ``"csr"`` (each lane walks its own row); the last two kept to
+        time the forms on one card. The cpu form reads CSR.
 
     ``src``, ``dst``: (F, V_n) vec3 float32; they may be the same array (a block reads its frames
     before it writes them). ``tables``: a :class:`FusedTables`."""

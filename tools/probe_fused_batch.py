@@ -6,7 +6,7 @@ vertex-frame at the measured device copy bandwidth) and the worst error against 
 ``--banks auto 0``: the fused tables' entries ordered for the shape's shared-memory banks (the
 pipeline's CUDA default, :func:`warpwave.warp_bridge.tables.bank_period`) and in CSR order, timed in
 turn for each shape (``--rounds`` times, alternating).
-``--layouts slice native prefetch``: the CUDA forms (Warp's gather, the C++ gathers) in turn, on the same tables.
+``--layouts slice native``: the CUDA forms (Warp's gather, the C++ gather) in turn, on the same tables.
 Usage: python tools/probe_fused_batch.py PLANS_DIR [--frames 100000] [--shapes 3x512 2x512] [--banks auto 0]
        [--layouts slice native] [--rounds 2]
 """

@@ -19,10 +19,10 @@ try:        # the fused kernels need Warp's tile API (tile_scatter_masked, block
 except (AttributeError, TypeError, ImportError):      # pragma: no cover - depends on the Warp version
     FK = None
 
-# The tables the CUDA form reads (the kernel module's list): sliced ELL ("slice", the default; "native"
-# and "prefetch", the same tables read by a C++ gather) or CSR ("csr", kept to time the layouts on one
-# card). A form with one lane per frame (48721ab) measured slower on an H200 and was removed.
-LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "native", "prefetch", "csr")
+# The tables the CUDA form reads (the kernel module's list): sliced ELL read by a C++ gather ("native",
+# the default) or by Warp's ("slice"), or CSR ("csr"); the last two kept to time the forms on one card.
+# A form with one lane per frame (48721ab) measured slower on an H200 and was removed.
+LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "native", "csr")
 
 
 def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, device, banks: int = 0
@@ -65,10 +65,13 @@ def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, devi
 KERNEL_CHOICES = ("auto", "fused", "multi")
 # Block shapes of the fused kernel (frames per block, threads per block, form) per device kind. cpu: one lane
 # per block (Warp's CPU tile semantics), eight frames for independent accumulators.
-# cuda: 3 frames, 512 threads, the fastest fused variant measured on an H100 with the sliced-ELL tables
-# (paper scale, F = 100k: 40.7 ms, 10.5% of the copy floor, against 63.2 ms for the multi-launch kernels
-# and 59.2 ms for the CSR tables at 3 x 256; bench/results/cuda-h100-2026-12-21-sliced.json).
-FUSED_DEFAULTS = {"cpu": (8, 1, "csr"), "cuda": (3, 512, "slice")}
+# cuda: 2 frames, 512 threads, the C++ gather over the sliced-ELL tables ordered for the banks, the
+# fastest measured on an H200 (paper scale, F = 100k, alternating in one process: 23.9 ms, 12.6% of the
+# copy floor, against 26.8-27.0 ms at 3 x 512, 26.7 at 3 x 1024 with 64 registers, 30.0-30.3 for Warp's
+# gather at either shape and 54.2 ms for the multi-launch kernels;
+# bench/results/cuda-h200-2026-12-24-gather-*.json).
+# Before (2026-12-21, H100): 3 x 512 with Warp's gather, 40.7 ms against 63.2 ms multi-launch.
+FUSED_DEFAULTS = {"cpu": (8, 1, "csr"), "cuda": (2, 512, "native")}
 # Threads of the one block that runs a preview frame on CUDA.
 PREVIEW_BLOCK_DIM = 1024
 
@@ -111,7 +114,7 @@ class FusedChoice:
     """The fused kernel a pipeline runs: tile capacity ("cpu": a scratch row per thread), frames per block, threads
     per block."""
 
-    def __init__(self, capacity, frames_per_block: int, block_dim: int, layout: str = "slice"):
+    def __init__(self, capacity, frames_per_block: int, block_dim: int, layout: str = FUSED_DEFAULTS["cuda"][2]):
         self.capacity, self.frames_per_block, self.block_dim = capacity, frames_per_block, block_dim
         if layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
@@ -132,7 +135,8 @@ class FusedChoice:
         return row
 
     def __repr__(self) -> str:
-        layout = f", layout={self.layout}" if self.capacity != "cpu" and self.layout != "slice" else ""
+        default = self.capacity == "cpu" or self.layout == FUSED_DEFAULTS["cuda"][2]
+        layout = "" if default else f", layout={self.layout}"
         return (f"fused(capacity={self.capacity}, frames_per_block={self.frames_per_block}, "
                 f"block_dim={self.block_dim}{layout})")
 
