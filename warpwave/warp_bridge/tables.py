@@ -74,8 +74,9 @@ def upload_csr(m: sp.csr_matrix, device) -> tuple:
 # broadcast). Entries in CSR order measured 2.3 rounds per read on an H200 (Nsight Compute: 57% of the
 # shared wavefronts were conflicts); ordered by :func:`spread_banks` they come close to one.
 BANKS = 32
-# Entries the fused kernel's gather issues at once (kernels/fused.py: ``gather``): ordered tables come in
-# widths of this many, and the model counts the reads it makes.
+# Entries the fused kernel's gathers issue at once (kernels/fused.py: ``gather`` and the C++
+# ``_TILE_GATHER``, which steps by four and clamps none): its sliced-ELL tables come in widths of this
+# many, and the model counts the reads it makes.
 GATHERS_IN_FLIGHT = 4
 
 
