@@ -60,9 +60,10 @@ _VERTEX_BYTES = 12
 # its 32 rows is one 128-byte line instead of 32 lines of 32 rows' own CSR ranges.
 SLICE = wp.constant(32)
 # "native": sliced ELL read by a C++ gather over raw pointers (_TILE_GATHER, the CUDA default); "slice":
-# the same tables read by the Warp gather below; "csr": each lane walks its own CSR row (the last two
-# kept to time the forms on one card).
-LAYOUTS = ("slice", "native", "csr")
+# the same tables read by the Warp gather below; "packed": the C++ gather over (index, weight) pairs
+# (_TILE_GATHER_PACKED; not yet timed); "csr": each lane walks its own CSR row (kept to time the forms
+# on one card).
+LAYOUTS = ("slice", "native", "packed", "csr")
 
 
 def tile_bytes(capacity: int, frames_per_block: int) -> int:
@@ -85,10 +86,12 @@ class FusedTables:
     pe_off: wp.array(dtype=wp.int32)
     pe_idx: wp.array(dtype=wp.int32)
     pe_w: wp.array(dtype=wp.float32)
+    pe_iw: wp.array(dtype=wp.int32)
     ue_lvl: wp.array(dtype=wp.int32)
     ue_off: wp.array(dtype=wp.int32)
     ue_idx: wp.array(dtype=wp.int32)
     ue_w: wp.array(dtype=wp.float32)
+    ue_iw: wp.array(dtype=wp.int32)
     maps: wp.array(dtype=wp.mat33)
     map_details: int
     s0: wp.array(dtype=wp.vec3)
@@ -144,6 +147,42 @@ for (int e = first; e < end; e += 4 * stride) {
     const auto& b = v[jb];
     const auto& c = v[jc];
     const auto& d = v[jd];
+    for (int q = 0; q < NF; ++q) {
+        for (int k = 0; k < 3; ++k) {
+            float t = wa * a.data[q][k];
+            float x = s.data[q][k] + t;
+            t = wb * b.data[q][k];
+            x = x + t;
+            t = wc * c.data[q][k];
+            x = x + t;
+            t = wd * d.data[q][k];
+            s.data[q][k] = x + t;
+        }
+    }
+}
+return s;
+"""
+
+# The same gather over one array of (index, weight bits) pairs (``pe_iw``, ``ue_iw``: entry e at 2e,
+# 2e + 1), so an entry is one 64-bit load instead of two 32-bit ones: at 2 x 512 the kernel's largest
+# stall is these loads from L2 (Nsight Compute, 2026-12-24). Not yet timed on a card.
+_TILE_GATHER_PACKED = """
+#if defined(__CUDA_ARCH__)
+typedef int2 entry_t;
+#else
+struct entry_t { wp::int32 x, y; };
+#endif
+auto as_float = [](wp::int32 b) { union { wp::int32 i; float f; } u; u.i = b; return u.f; };
+const entry_t* __restrict__ ep = reinterpret_cast<const entry_t*>(iw.data);
+const auto* __restrict__ v = &buf.data(wp::tile_coord(0));
+auto s = acc;
+for (int e = first; e < end; e += 4 * stride) {
+    const entry_t pa = ep[e], pb = ep[e + stride], pc = ep[e + 2 * stride], pd = ep[e + 3 * stride];
+    const float wa = as_float(pa.y), wb = as_float(pb.y), wc = as_float(pc.y), wd = as_float(pd.y);
+    const auto& a = v[pa.x];
+    const auto& b = v[pb.x];
+    const auto& c = v[pc.x];
+    const auto& d = v[pd.x];
     for (int q = 0; q < NF; ++q) {
         for (int k = 0; k < 3; ++k) {
             float t = wa * a.data[q][k];
@@ -246,6 +285,24 @@ def _make(fpb: int, capacities):
 
         return tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}{suffix}")
                      for fn in (p_row_slice, u_row_slice, u_row_mapped_slice))
+
+    def packed_readers(gather, suffix: str):
+        """The sliced-ELL row readers over the (index, weight bits) pairs (``pe_iw``, ``ue_iw``); the
+        mapped update rows read the two arrays, as in the other forms."""
+        def p_row_packed(buf: Any, tb: FusedTables, j: int, k: int, acc: Block):
+            first, end = _slice_span(tb.pe_off, tb.pe_lvl[j], k)
+            return gather(buf, tb.pe_iw, first, end, SLICE, acc)
+
+        def u_row_packed(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
+            first, end = _slice_span(tb.ue_off, tb.ue_lvl[j], i)
+            return gather(buf, tb.ue_iw, first, end, SLICE, acc)
+
+        def u_row_mapped_packed(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
+            first, end = _slice_span(tb.ue_off, tb.ue_lvl[j], i)
+            return gather_mapped(buf, tb.ue_idx, tb.ue_w, tb.maps, first, end, SLICE, acc)
+
+        return tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}{suffix}")
+                     for fn in (p_row_packed, u_row_packed, u_row_mapped_packed))
 
     readers = {"csr": tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}")
                             for fn in (p_row_csr, u_row_csr, u_row_mapped_csr)),
@@ -377,7 +434,8 @@ def _make(fpb: int, capacities):
                                  enable_backward=False)}
     for capacity in capacities:
         tile_put = _tile_put(capacity, fpb, Block)
-        forms = dict(readers, native=slice_readers(_tile_gather(capacity, fpb, Block), f"_c{capacity}_native"))
+        forms = dict(readers, native=slice_readers(_tile_gather(capacity, fpb, Block), f"_c{capacity}_native"),
+                     packed=packed_readers(_tile_gather_packed(capacity, fpb, Block), f"_c{capacity}_packed"))
         for layout in LAYOUTS:
             body = make_body(tile_put, block_sync, f"c{capacity}_{layout}", forms[layout])
             kernels[capacity, layout] = _make_tiled(capacity, fpb, Block, layout, body)
@@ -402,6 +460,18 @@ def _tile_gather(capacity: int, fpb: int, Block):
     def gather(buf: wp.tile(dtype=Block, shape=(capacity,)), idx: wp.array(dtype=wp.int32),
                w: wp.array(dtype=wp.float32), first: int, end: int, stride: int, acc: Block) -> Block:
         """``acc + sum_e w_e buf[idx_e]`` over a sliced-ELL row (widths in fours), in C++."""
+        ...
+
+    return gather
+
+
+def _tile_gather_packed(capacity: int, fpb: int, Block):
+    snippet = _TILE_GATHER_PACKED.replace("NF", str(fpb))
+
+    @wp.func_native(snippet)
+    def gather(buf: wp.tile(dtype=Block, shape=(capacity,)), iw: wp.array(dtype=wp.int32), first: int, end: int,
+               stride: int, acc: Block) -> Block:
+        """``acc + sum_e w_e buf[idx_e]`` over a sliced-ELL row of (index, weight bits) pairs, in C++."""
         ...
 
     return gather
@@ -433,8 +503,9 @@ def retarget_kernel(capacity: int | str, frames_per_block: int, layout: str = "n
         row this launch may use (concurrent launches need distinct rows).
     layout : the tables the CUDA form reads and how: ``"native"`` (sliced ELL, a warp's 32 rows
         interleaved, rows' widths in fours, read by a C++ gather; the bridge's default), ``"slice"`` (the
-        same tables read by Warp code) or ``"csr"`` (each lane walks its own row); the last two kept to
-        time the forms on one card. The cpu form reads CSR.
+        same tables read by Warp code), ``"packed"`` (the C++ gather over (index, weight bits) pairs) or
+        ``"csr"`` (each lane walks its own row); the others kept to time the forms on one card. The cpu
+        form reads CSR.
 
     ``src``, ``dst``: (F, V_n) vec3 float32; they may be the same array (a block reads its frames
     before it writes them). ``tables``: a :class:`FusedTables`."""

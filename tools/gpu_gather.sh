@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# The GPU run of the fused kernel's C++ gather (issue 14): Warp's gather ("slice") against the C++
-# gather ("native"), alternating, at two block shapes (the run of 2026-12-24 also timed a C++ gather
-# that issued the next entries' loads first, since dropped); the CUDA tests; Nsight Compute's
-# instruction counts and warp stalls of both (where ncu is installed); both at 3 x 1024 (64 registers);
-# bench/fused.py at paper scale.
+# The GPU run of the fused kernel's C++ gathers (issue 14): the C++ gather ("native", the default)
+# against the one over (index, weight) pairs ("packed") and Warp's gather ("slice"), alternating, at two
+# block shapes (the run of 2026-12-24 timed slice, native and a prefetching form, since dropped); the
+# CUDA tests; Nsight Compute's instruction counts and warp stalls of the two C++ forms (where ncu is
+# installed); both at 3 x 1024 (64 registers); bench/fused.py at paper scale.
 # Usage (repository root, warp and the test wheels importable, plans exported by
 #   python -m bench.fused --export PLANS): bash tools/gpu_gather.sh PLANS OUT_DIR
 set -u
@@ -12,14 +12,14 @@ out=${2:?usage: bash tools/gpu_gather.sh PLANS OUT_DIR}
 mkdir -p "$out"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee "$out/gpu.txt"
 python3 -c "import warp; print('warp', warp.__version__)" | tee -a "$out/gpu.txt"
-timeout 200 python3 tools/probe_fused_batch.py "$plans" --shapes 3x512 2x512 --layouts slice native --rounds 2 \
+timeout 200 python3 tools/probe_fused_batch.py "$plans" --shapes 3x512 2x512 --layouts native packed slice --rounds 2 \
   | tee "$out/gather.jsonl"
 cuda_tests="tests/test_fused.py tests/test_warp_bridge.py tests/test_grid_preview.py"
 WARPWAVE_STAGE_ERRORS="$out/stage_errors.json" timeout 200 python3 -m pytest -q -rs $cuda_tests \
   -k "cuda or not cpu" > "$out/cuda_tests.txt" 2>&1
 echo "cuda tests rc=$?"; tail -3 "$out/cuda_tests.txt"
 if command -v ncu > /dev/null; then
-  for layout in slice native; do
+  for layout in native packed; do
     timeout 90 ncu --section LaunchStats --section WarpStateStats --section SchedulerStats \
       --metrics smsp__inst_executed.sum,gpu__time_duration.sum,l1tex__data_pipe_lsu_wavefronts_mem_shared_op_ld.sum \
       -k regex:retarget_fused --launch-skip 2 --launch-count 1 \
@@ -27,6 +27,6 @@ if command -v ncu > /dev/null; then
     echo "ncu $layout"; grep -E "Registers Per|inst_executed|duration|wavefronts|Warp Cycles Per Issued|Eligible Warps|No Eligible" "$out/ncu-$layout.txt"
   done
 fi
-timeout 120 python3 tools/probe_fused_batch.py "$plans" --shapes 3x1024 --layouts slice native --rounds 1 \
+timeout 120 python3 tools/probe_fused_batch.py "$plans" --shapes 3x1024 --layouts native packed --rounds 1 \
   --max-block-dim 3:1024 --label "3 frames up to 1024 threads (64 registers)" | tee -a "$out/gather.jsonl"
 timeout 150 python3 -m bench.fused --plans "$plans" --device cuda --only paper --frames 100000 --out "$out/paper" 2>&1 | tail -30

@@ -20,9 +20,10 @@ except (AttributeError, TypeError, ImportError):      # pragma: no cover - depen
     FK = None
 
 # The tables the CUDA form reads (the kernel module's list): sliced ELL read by a C++ gather ("native",
-# the default) or by Warp's ("slice"), or CSR ("csr"); the last two kept to time the forms on one card.
+# the default; "packed", over (index, weight) pairs, not yet timed) or by Warp's ("slice"), or CSR
+# ("csr"); the others kept to time the forms on one card.
 # A form with one lane per frame (48721ab) measured slower on an H200 and was removed.
-LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "native", "csr")
+LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "native", "packed", "csr")
 
 
 def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, device, banks: int = 0
@@ -58,6 +59,9 @@ def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, devi
         arrays = sliced_ell([sp.csr_matrix(m) for m in mats], cols, int(FK.SLICE), banks, GATHERS_IN_FLIGHT)
         for suffix, a in zip(("lvl", "off", "idx", "w"), arrays):
             setattr(t, f"{name}_{suffix}", wp.array(a, dtype=wp.float32 if suffix == "w" else wp.int32, device=device))
+        # the same entries as (index, weight bits) pairs, one 64-bit load each (the "packed" form)
+        pairs = np.stack([arrays[2].astype(np.int32), arrays[3].astype(np.float32).view(np.int32)], axis=1)
+        setattr(t, f"{name}_iw", wp.array(pairs.ravel(), dtype=wp.int32, device=device))
     t.maps, t.map_details, t.s0, t.t0, t.num_levels = maps, int(map_details), s0, t0, n
     return t
 
