@@ -64,6 +64,8 @@ SLICE = wp.constant(32)
 # (_TILE_GATHER_PACKED; not yet timed); "csr": each lane walks its own CSR row (kept to time the forms
 # on one card).
 LAYOUTS = ("slice", "native", "packed", "csr")
+# The cpu form reads CSR, by Warp's gather ("csr") or by a C++ one ("native", _ARRAY_GATHER).
+CPU_LAYOUTS = ("csr", "native")
 
 
 def tile_bytes(capacity: int, frames_per_block: int) -> int:
@@ -200,6 +202,39 @@ return s;
 """
 
 
+# The cpu form's CSR gather in C++: the same sums in the same order as ``gather`` (the last four of a
+# row clamped to its last entry with weight 0, as ``_entry`` does) over the scratch row's raw pointer.
+_ARRAY_GATHER = """
+const wp::int32* __restrict__ ip = idx.data;
+const wp::float32* __restrict__ wq = w.data;
+const auto* __restrict__ v = buf.data;
+auto s = acc;
+const int last = end - stride;
+for (int e = first; e < end; e += 4 * stride) {
+    const int eb = e + stride, ec = e + 2 * stride, ed = e + 3 * stride;
+    const int ja = ip[e], jb = ip[eb < end ? eb : last], jc = ip[ec < end ? ec : last], jd = ip[ed < end ? ed : last];
+    const float wa = wq[e], wb = eb < end ? wq[eb] : 0.0f, wc = ec < end ? wq[ec] : 0.0f, wd = ed < end ? wq[ed] : 0.0f;
+    const auto& a = v[ja];
+    const auto& b = v[jb];
+    const auto& c = v[jc];
+    const auto& d = v[jd];
+    for (int q = 0; q < NF; ++q) {
+        for (int k = 0; k < 3; ++k) {
+            float t = wa * a.data[q][k];
+            float x = s.data[q][k] + t;
+            t = wb * b.data[q][k];
+            x = x + t;
+            t = wc * c.data[q][k];
+            x = x + t;
+            t = wd * d.data[q][k];
+            s.data[q][k] = x + t;
+        }
+    }
+}
+return s;
+"""
+
+
 @wp.func_native("WP_TILE_SYNC();")
 def block_sync():
     """The block barrier that ends a stage: Warp's own (``__syncthreads`` on CUDA; on cpu the lanes'
@@ -257,17 +292,22 @@ def _make(fpb: int, capacities):
     # Row readers, one set per table layout: the prediction row of new vertex V_j + k, the update row of
     # old vertex i of level j (plain and mapped). CSR (the cpu form: one lane walks each row) and
     # sliced ELL (the CUDA form: a warp's 32 rows interleaved).
-    def p_row_csr(buf: Any, tb: FusedTables, j: int, k: int, acc: Block):
-        row = tb.sizes[j] + k - tb.sizes[0]
-        return gather(buf, tb.p_idx, tb.p_w, tb.p_ptr[row], tb.p_ptr[row + 1], 1, acc)
+    def csr_readers(gather, suffix: str):
+        """The CSR row readers (one lane walks a row) over one gather."""
+        def p_row_csr(buf: Any, tb: FusedTables, j: int, k: int, acc: Block):
+            row = tb.sizes[j] + k - tb.sizes[0]
+            return gather(buf, tb.p_idx, tb.p_w, tb.p_ptr[row], tb.p_ptr[row + 1], 1, acc)
 
-    def u_row_csr(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
-        row = tb.u_off[j] + i
-        return gather(buf, tb.u_idx, tb.u_w, tb.u_ptr[row], tb.u_ptr[row + 1], 1, acc)
+        def u_row_csr(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
+            row = tb.u_off[j] + i
+            return gather(buf, tb.u_idx, tb.u_w, tb.u_ptr[row], tb.u_ptr[row + 1], 1, acc)
 
-    def u_row_mapped_csr(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
-        row = tb.u_off[j] + i
-        return gather_mapped(buf, tb.u_idx, tb.u_w, tb.maps, tb.u_ptr[row], tb.u_ptr[row + 1], 1, acc)
+        def u_row_mapped_csr(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
+            row = tb.u_off[j] + i
+            return gather_mapped(buf, tb.u_idx, tb.u_w, tb.maps, tb.u_ptr[row], tb.u_ptr[row + 1], 1, acc)
+
+        return tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}{suffix}")
+                     for fn in (p_row_csr, u_row_csr, u_row_mapped_csr))
 
     def slice_readers(gather, suffix: str):
         """The sliced-ELL row readers (entries :data:`SLICE` apart) over one gather of the CUDA form."""
@@ -304,9 +344,7 @@ def _make(fpb: int, capacities):
         return tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}{suffix}")
                      for fn in (p_row_packed, u_row_packed, u_row_mapped_packed))
 
-    readers = {"csr": tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}")
-                            for fn in (p_row_csr, u_row_csr, u_row_mapped_csr)),
-               "slice": slice_readers(gather, "")}
+    readers = {"csr": csr_readers(gather, ""), "slice": slice_readers(gather, "")}
 
     def make_body(put, sync, suffix: str, row_readers):
         """The stages of one block, written once, with the vertex writer ``put`` of one buffer kind,
@@ -423,15 +461,10 @@ def _make(fpb: int, capacities):
 
         return wp.func(run_block, name=f"run_block_f{fpb}_{suffix}")
 
-    run_block = make_body(put, _no_sync, "cpu", readers["csr"])
-
-    def retarget_cpu(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), tb: FusedTables,
-                     scratch: wp.array2d(dtype=Block), slot: int):
-        block = wp.tid()
-        run_block(scratch[slot], src, dst, tb, block, 0, 1)
-
-    kernels = {"cpu": wp.kernel(retarget_cpu, name=f"retarget_fused_cpu_f{fpb}", module="unique",
-                                 enable_backward=False)}
+    kernels = {}
+    for form, row_readers in (("csr", readers["csr"]),
+                              ("native", csr_readers(_array_gather(fpb, Block), "_cpu_native"))):
+        kernels["cpu", form] = _make_cpu(fpb, Block, form, make_body(put, _no_sync, f"cpu_{form}", row_readers))
     for capacity in capacities:
         tile_put = _tile_put(capacity, fpb, Block)
         forms = dict(readers, native=slice_readers(_tile_gather(capacity, fpb, Block), f"_c{capacity}_native"),
@@ -440,6 +473,28 @@ def _make(fpb: int, capacities):
             body = make_body(tile_put, block_sync, f"c{capacity}_{layout}", forms[layout])
             kernels[capacity, layout] = _make_tiled(capacity, fpb, Block, layout, body)
     return kernels
+
+
+def _make_cpu(fpb: int, Block, form: str, run_block):
+    def retarget_cpu(src: wp.array2d(dtype=wp.vec3), dst: wp.array2d(dtype=wp.vec3), tb: FusedTables,
+                     scratch: wp.array2d(dtype=Block), slot: int):
+        block = wp.tid()
+        run_block(scratch[slot], src, dst, tb, block, 0, 1)
+
+    suffix = "" if form == "csr" else f"_{form}"
+    return wp.kernel(retarget_cpu, name=f"retarget_fused_cpu_f{fpb}{suffix}", module="unique", enable_backward=False)
+
+
+def _array_gather(fpb: int, Block):
+    snippet = _ARRAY_GATHER.replace("NF", str(fpb))
+
+    @wp.func_native(snippet)
+    def gather(buf: wp.array(dtype=Block), idx: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+               first: int, end: int, stride: int, acc: Block) -> Block:
+        """``acc + sum_e w_e buf[idx_e]`` over a CSR row of the cpu form's scratch row, in C++."""
+        ...
+
+    return gather
 
 
 def _tile_put(capacity: int, fpb: int, Block):
@@ -510,7 +565,9 @@ def retarget_kernel(capacity: int | str, frames_per_block: int, layout: str = "n
     ``src``, ``dst``: (F, V_n) vec3 float32; they may be the same array (a block reads its frames
     before it writes them). ``tables``: a :class:`FusedTables`."""
     if capacity == "cpu":
-        return _KERNELS[frames_per_block]["cpu"]
+        if layout not in CPU_LAYOUTS:
+            raise ValueError(f"the cpu form's layout must be one of {CPU_LAYOUTS}, got {layout!r}")
+        return _KERNELS[frames_per_block]["cpu", layout]
     if layout not in LAYOUTS:
         raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
     return _KERNELS[frames_per_block][capacity, layout]

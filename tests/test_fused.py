@@ -185,6 +185,24 @@ def test_tiled_kernel_with_real_lanes_on_cpu(tables, tmp_path):  # noqa: F811
     assert np.array_equal(got["packed banks 32 2x45"], got["native banks 32 2x45"])
 
 
+@pytest.mark.parametrize("local", [False, True], ids=["global", "local"])
+def test_cpu_gathers_agree_bit_for_bit(tables, monkeypatch, local):  # noqa: F811
+    """The cpu form's C++ gather (the default) adds the same products in the same order as Warp's."""
+    from warpwave.warp_bridge import fused as bridge_fused
+
+    N, A, s = tables
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(25), local, frames=11)
+    out = {}
+    for layout in FK.CPU_LAYOUTS:
+        monkeypatch.setattr(bridge_fused, "CPU_LAYOUT", layout)
+        p = WarpRetargetPipeline(N, A, maps, S0, T0, device="cpu", details_identity_from=k, kernel="fused")
+        assert p.fused.layout == layout
+        out[layout] = p.retarget(S)
+    assert np.array_equal(out["csr"], out["native"])
+    with pytest.raises(ValueError, match="cpu form's layout"):
+        FK.retarget_kernel("cpu", 8, "slice")
+
+
 def test_concurrent_calls_from_threads_on_cpu(tables):  # noqa: F811
     """Callers' own threads may launch the cpu form at once (warpwave.pipeline_warp does): each thread
     has its own scratch row, so the results equal the serial ones."""
