@@ -127,6 +127,23 @@ def _slice_span(off: wp.array(dtype=wp.int32), level_slice: int, k: int):
 # 36.0 against 39.2.
 _TILE_PUT = "if (ok) { buf.data(wp::tile_coord(i)) = x; }"
 
+# Four entries' products added to the accumulator ``s`` (NF frames x 3 words; vertices a..d, weights
+# wa..wd) in the order of Warp's ``gather``: one product, then one add, per entry and word.
+_ADD_FOUR = """
+    for (int q = 0; q < NF; ++q) {
+        for (int k = 0; k < 3; ++k) {
+            float t = wa * a.data[q][k];
+            float x = s.data[q][k] + t;
+            t = wb * b.data[q][k];
+            x = x + t;
+            t = wc * c.data[q][k];
+            x = x + t;
+            t = wd * d.data[q][k];
+            s.data[q][k] = x + t;
+        }
+    }
+"""
+
 # The sliced-ELL gather of the CUDA form in C++: the same sums as ``gather`` in the same order (one
 # product, then one add, per entry and word, so nvcc contracts them as it does Warp's code and the cpu
 # form adds them unfused as Warp's does), over raw pointers. Warp's array and tile indexing wraps
@@ -149,19 +166,7 @@ for (int e = first; e < end; e += 4 * stride) {
     const auto& b = v[jb];
     const auto& c = v[jc];
     const auto& d = v[jd];
-    for (int q = 0; q < NF; ++q) {
-        for (int k = 0; k < 3; ++k) {
-            float t = wa * a.data[q][k];
-            float x = s.data[q][k] + t;
-            t = wb * b.data[q][k];
-            x = x + t;
-            t = wc * c.data[q][k];
-            x = x + t;
-            t = wd * d.data[q][k];
-            s.data[q][k] = x + t;
-        }
-    }
-}
+""" + _ADD_FOUR + """}
 return s;
 """
 
@@ -185,19 +190,7 @@ for (int e = first; e < end; e += 4 * stride) {
     const auto& b = v[pb.x];
     const auto& c = v[pc.x];
     const auto& d = v[pd.x];
-    for (int q = 0; q < NF; ++q) {
-        for (int k = 0; k < 3; ++k) {
-            float t = wa * a.data[q][k];
-            float x = s.data[q][k] + t;
-            t = wb * b.data[q][k];
-            x = x + t;
-            t = wc * c.data[q][k];
-            x = x + t;
-            t = wd * d.data[q][k];
-            s.data[q][k] = x + t;
-        }
-    }
-}
+""" + _ADD_FOUR + """}
 return s;
 """
 
@@ -212,25 +205,15 @@ auto s = acc;
 const int last = end - stride;
 for (int e = first; e < end; e += 4 * stride) {
     const int eb = e + stride, ec = e + 2 * stride, ed = e + 3 * stride;
-    const int ja = ip[e], jb = ip[eb < end ? eb : last], jc = ip[ec < end ? ec : last], jd = ip[ed < end ? ed : last];
-    const float wa = wq[e], wb = eb < end ? wq[eb] : 0.0f, wc = ec < end ? wq[ec] : 0.0f, wd = ed < end ? wq[ed] : 0.0f;
+    const int ja = ip[e], jb = ip[eb < end ? eb : last], jc = ip[ec < end ? ec : last],
+              jd = ip[ed < end ? ed : last];
+    const float wa = wq[e], wb = eb < end ? wq[eb] : 0.0f, wc = ec < end ? wq[ec] : 0.0f,
+                wd = ed < end ? wq[ed] : 0.0f;
     const auto& a = v[ja];
     const auto& b = v[jb];
     const auto& c = v[jc];
     const auto& d = v[jd];
-    for (int q = 0; q < NF; ++q) {
-        for (int k = 0; k < 3; ++k) {
-            float t = wa * a.data[q][k];
-            float x = s.data[q][k] + t;
-            t = wb * b.data[q][k];
-            x = x + t;
-            t = wc * c.data[q][k];
-            x = x + t;
-            t = wd * d.data[q][k];
-            s.data[q][k] = x + t;
-        }
-    }
-}
+""" + _ADD_FOUR + """}
 return s;
 """
 
@@ -482,7 +465,8 @@ def _make_cpu(fpb: int, Block, form: str, run_block):
         run_block(scratch[slot], src, dst, tb, block, 0, 1)
 
     suffix = "" if form == "csr" else f"_{form}"
-    return wp.kernel(retarget_cpu, name=f"retarget_fused_cpu_f{fpb}{suffix}", module="unique", enable_backward=False)
+    return wp.kernel(retarget_cpu, name=f"retarget_fused_cpu_f{fpb}{suffix}", module="unique",
+                     enable_backward=False)
 
 
 def _array_gather(fpb: int, Block):
@@ -560,7 +544,7 @@ def retarget_kernel(capacity: int | str, frames_per_block: int, layout: str = "n
         interleaved, rows' widths in fours, read by a C++ gather; the bridge's default), ``"slice"`` (the
         same tables read by Warp code), ``"packed"`` (the C++ gather over (index, weight bits) pairs) or
         ``"csr"`` (each lane walks its own row); the others kept to time the forms on one card. The cpu
-        form reads CSR.
+        form reads CSR rows, by the C++ gather (``"native"``) or Warp's (``"csr"``): :data:`CPU_LAYOUTS`.
 
     ``src``, ``dst``: (F, V_n) vec3 float32; they may be the same array (a block reads its frames
     before it writes them). ``tables``: a :class:`FusedTables`."""
