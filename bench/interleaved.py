@@ -8,8 +8,9 @@ of two rows moves with the drift. This script alternates one SciPy call and one 
 frames (paper scale: 5,214 vertices, 3 levels), so both see the same machine, and reports the median
 of the per-pair ratios with its range. Each round times SciPy, then the fused Warp kernel (the default,
 ``kernel="auto"`` on cpu), the same kernel with Warp's gather instead of the C++ one
-(``warp_bridge.fused.CPU_LAYOUT = "csr"``, the default before 2026-12-24) and the multi-launch kernels
-(``kernel="multi"``), so one run gives the three ratios. Prints a table and writes ``interleaved_cpu.json`` to ``--out``.
+(the cpu layout ``"csr"`` in ``warp_bridge.fused.FUSED_DEFAULTS``, the default before 2026-12-24) and
+the multi-launch kernels (``kernel="multi"``), so one run gives the three ratios. Prints a table and
+writes ``interleaved_cpu.json`` to ``--out``.
 """
 from __future__ import annotations
 
@@ -44,11 +45,12 @@ def main(argv=None) -> int:
 
     fast = WarpRetargetPipeline.from_plan(ref.plan, device="cpu", cpu_threads=a.threads)
     multi = WarpRetargetPipeline.from_plan(ref.plan, device="cpu", cpu_threads=a.threads, kernel="multi")
-    saved, bridge_fused.CPU_LAYOUT = bridge_fused.CPU_LAYOUT, "csr"
+    saved = bridge_fused.FUSED_DEFAULTS["cpu"]
+    bridge_fused.FUSED_DEFAULTS["cpu"] = (*saved[:2], "csr")
     try:
         warp_gather = WarpRetargetPipeline.from_plan(ref.plan, device="cpu", cpu_threads=a.threads)
     finally:
-        bridge_fused.CPU_LAYOUT = saved
+        bridge_fused.FUSED_DEFAULTS["cpu"] = saved
     X = w.frames(a.frames)
     for f in (ref, fast, multi, warp_gather):
         f.retarget(X[:8])                                          # warm-up: module load, buffers

@@ -194,7 +194,7 @@ def test_cpu_gathers_agree_bit_for_bit(tables, monkeypatch, local):  # noqa: F81
     S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(25), local, frames=11)
     out = {}
     for layout in FK.CPU_LAYOUTS:
-        monkeypatch.setattr(bridge_fused, "CPU_LAYOUT", layout)
+        monkeypatch.setitem(bridge_fused.FUSED_DEFAULTS, "cpu", (8, 1, layout))
         p = WarpRetargetPipeline(N, A, maps, S0, T0, device="cpu", details_identity_from=k, kernel="fused")
         assert p.fused.layout == layout
         out[layout] = p.retarget(S)

@@ -68,6 +68,7 @@ def main(argv=None):
         e = min(a.frames, s + len(base))
         wp.copy(x[s:e], wp.array(base[:e - s], dtype=wp.vec3, device=dev))
     y = wp.empty_like(x)
+    floor_s = a.frames * plan.vertices * 24 / bw
     few = plan.frames(16)
     ref = plan.reference(few)
     for shape in a.shapes:
@@ -85,7 +86,6 @@ def main(argv=None):
                     err = float(abs(p.retarget(few) - ref).max())
                     m = measure(lambda: p._enqueue(x, y, None), sync=lambda: wp.synchronize_device(dev),
                                 budget_s=1.0, min_repeats=5, max_repeats=30)
-                    floor_s = a.frames * plan.vertices * 24 / bw
                     print(json.dumps(dict(build=a.label, shape=shape, layout=layout, banks=banks, frames=a.frames,
                                           rounds_per_read=modelled[banks, fpb],
                                           ms=1e3 * m["median_s"], min_ms=1e3 * m["min_s"],

@@ -68,19 +68,17 @@ def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, devi
 
 KERNEL_CHOICES = ("auto", "fused", "multi")
 # Block shapes of the fused kernel (frames per block, threads per block, form) per device kind. cpu: one lane
-# per block (Warp's CPU tile semantics), eight frames for independent accumulators, CSR rows (read by the
-# gather CPU_LAYOUT names).
+# per block (Warp's CPU tile semantics), eight frames for independent accumulators, CSR rows read by the
+# C++ gather ("native", kernels/fused.py _ARRAY_GATHER) or Warp's ("csr"): the same sums in the same
+# order, bit for bit; on this project's 2-core VM (paper scale, 2,000 frames, alternating, 2026-12-24)
+# 102-126 ms against 143-151 ms, and bench.interleaved times both.
 # cuda: 2 frames, 512 threads, the C++ gather over the sliced-ELL tables ordered for the banks, the
 # fastest measured on an H200 (paper scale, F = 100k, alternating in one process: 23.9 ms, 12.6% of the
 # copy floor, against 26.8-27.0 ms at 3 x 512, 26.7 at 3 x 1024 with 64 registers, 30.0-30.3 for Warp's
 # gather at either shape and 54.2 ms for the multi-launch kernels;
 # bench/results/cuda-h200-2026-12-24-gather-*.json).
 # Before (2026-12-21, H100): 3 x 512 with Warp's gather, 40.7 ms against 63.2 ms multi-launch.
-FUSED_DEFAULTS = {"cpu": (8, 1, "csr"), "cuda": (2, 512, "native")}
-# The cpu form's gather over its CSR rows: the C++ one ("native", kernels/fused.py _ARRAY_GATHER) or
-# Warp's ("csr"); the same sums in the same order, bit for bit. On this project's 2-core VM (paper scale,
-# 2,000 frames, alternating, 2026-12-24) 102-126 ms against 143-151 ms; bench.interleaved times both.
-CPU_LAYOUT = "native"
+FUSED_DEFAULTS = {"cpu": (8, 1, "native"), "cuda": (2, 512, "native")}
 # Threads of the one block that runs a preview frame on CUDA.
 PREVIEW_BLOCK_DIM = 1024
 
@@ -127,7 +125,7 @@ class FusedChoice:
         self.capacity, self.frames_per_block, self.block_dim = capacity, frames_per_block, block_dim
         if layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
-        self.layout = CPU_LAYOUT if capacity == "cpu" else layout
+        self.layout = FUSED_DEFAULTS["cpu"][2] if capacity == "cpu" else layout
         self.kernel = FK.retarget_kernel(capacity, frames_per_block, self.layout)
         self._scratch = {}           # cpu: thread id -> its (1, V_n) row of the frame-block type
         self._lock = threading.Lock()
