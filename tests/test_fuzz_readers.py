@@ -222,12 +222,21 @@ def _npy(header: str, body: bytes = None, version=(1, 0)):
     return b"\x93NUMPY" + bytes(version) + lenfield + text + body
 
 
+def _case_id(x):
+    """A case's label and extension name its test; its bytes do not."""
+    return "bytes" if isinstance(x, bytes) else None
+
+
 def _npz(members: dict, compress=False):
     import io
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED) as z:
         for k, v in members.items():
-            z.writestr(k, v)
+            # a fixed date: the archive's bytes (and so the test ids pytest-xdist's workers compare)
+            # must not depend on the second the case was built in
+            info = zipfile.ZipInfo(k, date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = z.compression
+            z.writestr(info, v)
     return buf.getvalue()
 
 
@@ -323,7 +332,7 @@ def bad_headers():
     return cases
 
 
-@pytest.mark.parametrize("label,ext,data", bad_headers(), ids=lambda x: x if isinstance(x, str) and " " in x else None)
+@pytest.mark.parametrize("label,ext,data", bad_headers(), ids=_case_id)
 def test_wrong_headers_are_refused(label, ext, data, tmp_path):
     kind = "mesh" if ext in (".obj", ".ply") else "anim"
     p = _write(tmp_path, "bad", ext, data)
@@ -363,7 +372,7 @@ def huge_cases():
     ]
 
 
-@pytest.mark.parametrize("label,ext,data", huge_cases(), ids=lambda x: x if isinstance(x, str) and " " in x else None)
+@pytest.mark.parametrize("label,ext,data", huge_cases(), ids=_case_id)
 def test_huge_declared_counts_fail_fast(label, ext, data, tmp_path):
     kind = "mesh" if ext == ".ply" else "anim"
     p = _write(tmp_path, "huge", ext, data)
