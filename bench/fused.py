@@ -163,7 +163,7 @@ def variants(device) -> list[dict]:
     shapes = ((1, 128), (1, 256), (1, 512), (1, 1024), (2, 256), (2, 512), (3, 256), (3, 512))
     return ([dict(frames_per_block=f, block_dim=b, layout="slice") for f, b in shapes]
             + [dict(frames_per_block=f, block_dim=b, layout="native") for f, b in ((1, 512), (2, 512), (3, 512))]
-            + [dict(frames_per_block=2, block_dim=512, layout=form) for form in ("packed", "narrow")]
+            + [dict(frames_per_block=2, block_dim=512, layout="packed")]
             + [dict(frames_per_block=f, block_dim=b, layout="csr") for f, b in ((1, 512), (3, 256))])
 
 

@@ -61,10 +61,9 @@ _VERTEX_BYTES = 12
 SLICE = wp.constant(32)
 # "native": sliced ELL read by a C++ gather over raw pointers (_TILE_GATHER, the CUDA default); "slice":
 # the same tables read by the Warp gather below; "packed": the C++ gather over (index, weight) pairs
-# (_TILE_GATHER_PACKED; not yet timed); "narrow": the C++ gather over 16-bit vertex indices, the
-# prediction rows' weights coded by a dictionary (_TILE_GATHER_CODED, _TILE_GATHER_U16; not yet timed);
-# "csr": each lane walks its own CSR row (kept to time the forms on one card).
-LAYOUTS = ("slice", "native", "packed", "narrow", "csr")
+# (_TILE_GATHER_PACKED; not yet timed); "csr": each lane walks its own CSR row (kept to time the forms
+# on one card).
+LAYOUTS = ("slice", "native", "packed", "csr")
 # The cpu form reads CSR, by Warp's gather ("csr") or by a C++ one ("native", _ARRAY_GATHER).
 CPU_LAYOUTS = ("csr", "native")
 
@@ -95,9 +94,6 @@ class FusedTables:
     ue_idx: wp.array(dtype=wp.int32)
     ue_w: wp.array(dtype=wp.float32)
     ue_iw: wp.array(dtype=wp.int32)
-    pe_ic: wp.array(dtype=wp.int32)
-    pe_book: wp.array(dtype=wp.float32)
-    ue_i16: wp.array(dtype=wp.uint16)
     maps: wp.array(dtype=wp.mat33)
     map_details: int
     s0: wp.array(dtype=wp.vec3)
@@ -198,45 +194,6 @@ for (int e = first; e < end; e += 4 * stride) {
 return s;
 """
 
-
-# The narrow form's gathers: a tile holds at most 19,200 vertices, so a vertex index fits 16 bits, and
-# the modified Butterfly's prediction weights take a few dozen values (36 at paper scale; they depend on
-# the valence and the boundary case alone), so a prediction entry is one 32-bit word, index | code << 16,
-# its weight ``codebook[code]`` (a few hundred bytes, L1-resident); an update entry is a 16-bit index and its
-# float32 weight. Table bytes per entry 4 (prediction) and 6 (update) instead of 8: the tables are read
-# from L2 once per block of frames, about 7 times the frames' own DRAM traffic at paper scale and 2
-# frames per block. The same sums in the same order as the other gathers.
-_TILE_GATHER_CODED = """
-const wp::uint32* __restrict__ ip = reinterpret_cast<const wp::uint32*>(ic.data);
-const wp::float32* __restrict__ wq = codebook.data;
-const auto* __restrict__ v = &buf.data(wp::tile_coord(0));
-auto s = acc;
-for (int e = first; e < end; e += 4 * stride) {
-    const wp::uint32 pa = ip[e], pb = ip[e + stride], pc = ip[e + 2 * stride], pd = ip[e + 3 * stride];
-    const float wa = wq[pa >> 16], wb = wq[pb >> 16], wc = wq[pc >> 16], wd = wq[pd >> 16];
-    const auto& a = v[pa & 0xffffu];
-    const auto& b = v[pb & 0xffffu];
-    const auto& c = v[pc & 0xffffu];
-    const auto& d = v[pd & 0xffffu];
-""" + _ADD_FOUR + """}
-return s;
-"""
-
-_TILE_GATHER_U16 = """
-const wp::uint16* __restrict__ ip = idx.data;
-const wp::float32* __restrict__ wq = w.data;
-const auto* __restrict__ v = &buf.data(wp::tile_coord(0));
-auto s = acc;
-for (int e = first; e < end; e += 4 * stride) {
-    const int ja = ip[e], jb = ip[e + stride], jc = ip[e + 2 * stride], jd = ip[e + 3 * stride];
-    const float wa = wq[e], wb = wq[e + stride], wc = wq[e + 2 * stride], wd = wq[e + 3 * stride];
-    const auto& a = v[ja];
-    const auto& b = v[jb];
-    const auto& c = v[jc];
-    const auto& d = v[jd];
-""" + _ADD_FOUR + """}
-return s;
-"""
 
 # The cpu form's CSR gather in C++: the same sums in the same order as ``gather`` (the last four of a
 # row clamped to its last entry with weight 0, as ``_entry`` does) over the scratch row's raw pointer.
@@ -370,24 +327,6 @@ def _make(fpb: int, capacities):
         return tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}{suffix}")
                      for fn in (p_row_packed, u_row_packed, u_row_mapped_packed))
 
-    def narrow_readers(gather_coded, gather_u16, suffix: str):
-        """The sliced-ELL row readers of the narrow form (coded prediction words, 16-bit update indices);
-        the mapped update rows read the 32-bit arrays, as in the other forms."""
-        def p_row_narrow(buf: Any, tb: FusedTables, j: int, k: int, acc: Block):
-            first, end = _slice_span(tb.pe_off, tb.pe_lvl[j], k)
-            return gather_coded(buf, tb.pe_ic, tb.pe_book, first, end, SLICE, acc)
-
-        def u_row_narrow(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
-            first, end = _slice_span(tb.ue_off, tb.ue_lvl[j], i)
-            return gather_u16(buf, tb.ue_i16, tb.ue_w, first, end, SLICE, acc)
-
-        def u_row_mapped_narrow(buf: Any, tb: FusedTables, j: int, i: int, acc: Block):
-            first, end = _slice_span(tb.ue_off, tb.ue_lvl[j], i)
-            return gather_mapped(buf, tb.ue_idx, tb.ue_w, tb.maps, first, end, SLICE, acc)
-
-        return tuple(wp.func(fn, name=f"{fn.__name__}_f{fpb}{suffix}")
-                     for fn in (p_row_narrow, u_row_narrow, u_row_mapped_narrow))
-
     readers = {"csr": csr_readers(gather, ""), "slice": slice_readers(gather, "")}
 
     def make_body(put, sync, suffix: str, row_readers):
@@ -512,8 +451,7 @@ def _make(fpb: int, capacities):
     for capacity in capacities:
         tile_put = _tile_put(capacity, fpb, Block)
         forms = dict(readers, native=slice_readers(_tile_gather(capacity, fpb, Block), f"_c{capacity}_native"),
-                     packed=packed_readers(_tile_gather_packed(capacity, fpb, Block), f"_c{capacity}_packed"),
-                     narrow=narrow_readers(*_tile_gathers_narrow(capacity, fpb, Block), f"_c{capacity}_narrow"))
+                     packed=packed_readers(_tile_gather_packed(capacity, fpb, Block), f"_c{capacity}_packed"))
         for layout in LAYOUTS:
             body = make_body(tile_put, block_sync, f"c{capacity}_{layout}", forms[layout])
             kernels[capacity, layout] = _make_tiled(capacity, fpb, Block, layout, body)
@@ -578,23 +516,6 @@ def _tile_gather_packed(capacity: int, fpb: int, Block):
     return gather
 
 
-def _tile_gathers_narrow(capacity: int, fpb: int, Block):
-    @wp.func_native(_TILE_GATHER_CODED.replace("NF", str(fpb)))
-    def gather_coded(buf: wp.tile(dtype=Block, shape=(capacity,)), ic: wp.array(dtype=wp.int32),
-                     codebook: wp.array(dtype=wp.float32), first: int, end: int, stride: int,
-                     acc: Block) -> Block:
-        """``acc + sum_e codebook[code_e] buf[idx_e]`` over a sliced-ELL row of coded words, in C++."""
-        ...
-
-    @wp.func_native(_TILE_GATHER_U16.replace("NF", str(fpb)))
-    def gather_u16(buf: wp.tile(dtype=Block, shape=(capacity,)), idx: wp.array(dtype=wp.uint16),
-                   w: wp.array(dtype=wp.float32), first: int, end: int, stride: int, acc: Block) -> Block:
-        """``acc + sum_e w_e buf[idx_e]`` over a sliced-ELL row of 16-bit indices, in C++."""
-        ...
-
-    return gather_coded, gather_u16
-
-
 def _make_tiled(capacity: int, fpb: int, Block, layout: str, run_block):
     cap = wp.constant(capacity)
 
@@ -621,8 +542,7 @@ def retarget_kernel(capacity: int | str, frames_per_block: int, layout: str = "n
         row this launch may use (concurrent launches need distinct rows).
     layout : the tables the CUDA form reads and how: ``"native"`` (sliced ELL, a warp's 32 rows
         interleaved, rows' widths in fours, read by a C++ gather; the bridge's default), ``"slice"`` (the
-        same tables read by Warp code), ``"packed"`` (the C++ gather over (index, weight bits) pairs), ``"narrow"`` (16-bit
-        indices, coded prediction weights: :data:`_TILE_GATHER_CODED`) or
+        same tables read by Warp code), ``"packed"`` (the C++ gather over (index, weight bits) pairs) or
         ``"csr"`` (each lane walks its own row); the others kept to time the forms on one card. The cpu
         form reads CSR rows, by the C++ gather (``"native"``) or Warp's (``"csr"``): :data:`CPU_LAYOUTS`.
 

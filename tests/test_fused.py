@@ -26,7 +26,7 @@ def _variants(dev: str):
         return [(1, None, None), (8, None, None)]          # 9 frames: 8 + a partial block of 1
     return [(1, 32, "slice"), (1, 256, "slice"), (2, 64, "slice"), (3, 128, "slice"), (4, 512, "slice"),
             (3, 45, "slice"), (3, 128, "csr"), (3, 45, "native"), (1, 256, "native"), (2, 64, "native"),
-            (2, 512, "native"), (2, 45, "packed"), (3, 128, "packed"), (2, 45, "narrow"), (2, 512, "narrow")]
+            (2, 512, "native"), (2, 45, "packed"), (3, 128, "packed")]
 
 
 @pytest.mark.parametrize("local", [False, True], ids=["global", "local"])
@@ -141,7 +141,7 @@ out = {}
 # (table layout, entry order, frames per block, threads): both layouts, whole warps and a partial one
 for form, banks, fpb, bd in (("slice", 32, 2, 32), ("slice", 0, 2, 32), ("csr", 0, 2, 32), ("slice", 32, 3, 45),
                              ("slice", 32, 1, 64), ("native", 32, 3, 45), ("native", 0, 2, 32),
-                             ("native", 32, 2, 45), ("packed", 32, 2, 45), ("narrow", 32, 2, 45)):
+                             ("native", 32, 2, 45), ("packed", 32, 2, 45)):
     dst = wp.zeros_like(src)
     kernel = FK.retarget_kernel(1024, fpb, form)
     wp.launch_tiled(kernel, dim=[-(-src.shape[0] // fpb)], inputs=[src, dst, tables[banks]], block_dim=bd,
@@ -173,7 +173,7 @@ def test_tiled_kernel_with_real_lanes_on_cpu(tables, tmp_path):  # noqa: F811
                    check=True, timeout=600)
     ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
     got = np.load(tmp_path / "out.npz")
-    assert len(got.files) == 10
+    assert len(got.files) == 9
     for name in got.files:
         assert_close(got[name], ref, tol(S - S0, S0, T0), f"retarget fused {name}, cpu lanes")
     # sliced ELL in CSR order is the same operation order as CSR: bit for bit; ordered for the banks,
@@ -183,7 +183,6 @@ def test_tiled_kernel_with_real_lanes_on_cpu(tables, tmp_path):  # noqa: F811
     assert np.array_equal(got["native banks 32 3x45"], got["slice banks 32 3x45"])
     assert np.array_equal(got["native banks 0 2x32"], got["slice banks 0 2x32"])
     assert np.array_equal(got["packed banks 32 2x45"], got["native banks 32 2x45"])
-    assert np.array_equal(got["narrow banks 32 2x45"], got["native banks 32 2x45"])
 
 
 @pytest.mark.parametrize("local", [False, True], ids=["global", "local"])

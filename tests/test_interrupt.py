@@ -63,9 +63,17 @@ def _temporaries(folder, name):
     return found, size
 
 
+def _sigint_default():
+    """In the child before exec: SIGINT handled as at a terminal. A test run started as a background job
+    of a non-interactive shell inherits SIGINT ignored, and Python then installs no KeyboardInterrupt
+    handler, so the CLI would (rightly) ignore the signal the test sends."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _run_and_signal(cmd, folder, name, sig, min_bytes=50_000, timeout=60):
     """Start ``cmd``, wait until its temporary output holds ``min_bytes``, send ``sig``; return (rc, stderr)."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_sigint_default)
     t0 = time.monotonic()
     try:
         while True:

@@ -20,11 +20,10 @@ except (AttributeError, TypeError, ImportError):      # pragma: no cover - depen
     FK = None
 
 # The tables the CUDA form reads (the kernel module's list): sliced ELL read by a C++ gather ("native",
-# the default; "packed", over (index, weight) pairs, and "narrow", 16-bit indices and coded prediction
-# weights, not yet timed) or by Warp's ("slice"), or CSR
+# the default; "packed", over (index, weight) pairs, not yet timed) or by Warp's ("slice"), or CSR
 # ("csr"); the others kept to time the forms on one card.
 # A form with one lane per frame (48721ab) measured slower on an H200 and was removed.
-LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "native", "packed", "narrow", "csr")
+LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "native", "packed", "csr")
 
 
 def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, device, banks: int = 0
@@ -55,7 +54,6 @@ def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, devi
     t.u_ptr = wp.array(np.concatenate(ptrs).astype(np.int32), dtype=wp.int32, device=device)
     t.u_idx = wp.array(u_idx.astype(np.int32), dtype=wp.int32, device=device)
     t.u_w = wp.array(u_w.astype(np.float32), dtype=wp.float32, device=device)
-    narrow = {}
     for name, mats, cols in (("pe", prediction, [0] * n), ("ue", update, sizes[:-1])):
         # widths in fours: the kernels gather four entries at a time (the native gather clamps none)
         arrays = sliced_ell([sp.csr_matrix(m) for m in mats], cols, int(FK.SLICE), banks, GATHERS_IN_FLIGHT)
@@ -64,16 +62,6 @@ def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, devi
         # the same entries as (index, weight bits) pairs, one 64-bit load each (the "packed" form)
         pairs = np.stack([arrays[2].astype(np.int32), arrays[3].astype(np.float32).view(np.int32)], axis=1)
         setattr(t, f"{name}_iw", wp.array(pairs.ravel(), dtype=wp.int32, device=device))
-        narrow[name] = arrays[2], arrays[3].astype(np.float32)
-    # the narrow form: 16-bit indices; prediction entries one word, index | code << 16 (their weights'
-    # codebook); empty where a tile's indices or the codebook do not fit 16 bits (the form then refuses)
-    (p_ix, p_wt), (u_ix, u_wt) = narrow["pe"], narrow["ue"]
-    book, codes = np.unique(p_wt, return_inverse=True)
-    fits = sizes[-1] <= 1 << 16 and len(book) <= 1 << 16
-    words = (p_ix.astype(np.uint32) | (codes.astype(np.uint32) << 16)).view(np.int32) if fits else np.zeros(0, np.int32)
-    t.pe_ic = wp.array(words, dtype=wp.int32, device=device)
-    t.pe_book = wp.array(book if fits else np.zeros(0, np.float32), dtype=wp.float32, device=device)
-    t.ue_i16 = wp.array(u_ix.astype(np.uint16) if fits else np.zeros(0, np.uint16), dtype=wp.uint16, device=device)
     t.maps, t.map_details, t.s0, t.t0, t.num_levels = maps, int(map_details), s0, t0, n
     return t
 
@@ -210,9 +198,6 @@ def enqueue_fused(fz: FusedChoice, tables, src, dst, device, record: list | None
     if f == 0:
         return
     blocks = -(-f // fz.frames_per_block)
-    if fz.layout == "narrow" and tables.pe_book.shape[0] == 0:
-        raise ValueError(f"layout='narrow' needs at most 65,536 vertices and distinct prediction weights; "
-                         f"these tables have {dst.shape[1]} vertices")
     if device.is_cpu:
         vn = dst.shape[1]
         cmd = wp.launch(fz.kernel, dim=blocks, inputs=kernel_inputs(fz.kernel, src=src, dst=dst, tb=tables,
