@@ -59,10 +59,10 @@ _VERTEX_BYTES = 12
 # Rows per slice of the CUDA kernels' sliced-ELL tables: one warp's rows, so a warp's read of entry e of
 # its 32 rows is one 128-byte line instead of 32 lines of 32 rows' own CSR ranges.
 SLICE = wp.constant(32)
-# "native": sliced ELL read by a C++ gather over raw pointers (_TILE_GATHER, the CUDA default); "slice":
-# the same tables read by the Warp gather below; "packed": the C++ gather over (index, weight) pairs
-# (_TILE_GATHER_PACKED; not yet timed); "csr": each lane walks its own CSR row (kept to time the forms
-# on one card).
+# "native": sliced ELL read by a C++ gather over raw pointers (_TILE_GATHER); "slice": the same tables
+# read by the Warp gather below; "packed": the C++ gather over (index, weight) pairs (_TILE_GATHER_PACKED,
+# one 64-bit load per entry; the bridge's CUDA default, 2.3% faster than "native" on an H200); "csr": each
+# lane walks its own CSR row (kept to time the forms on one card).
 LAYOUTS = ("slice", "native", "packed", "csr")
 # The cpu form reads CSR, by Warp's gather ("csr") or by a C++ one ("native", _ARRAY_GATHER).
 CPU_LAYOUTS = ("csr", "native")
@@ -541,8 +541,8 @@ def retarget_kernel(capacity: int | str, frames_per_block: int, layout: str = "n
         scratch, slot])`` with ``scratch`` a (slots, V_n) array of :func:`block_type` and ``slot`` the
         row this launch may use (concurrent launches need distinct rows).
     layout : the tables the CUDA form reads and how: ``"native"`` (sliced ELL, a warp's 32 rows
-        interleaved, rows' widths in fours, read by a C++ gather; the bridge's default), ``"slice"`` (the
-        same tables read by Warp code), ``"packed"`` (the C++ gather over (index, weight bits) pairs) or
+        interleaved, rows' widths in fours, read by a C++ gather), ``"slice"`` (the same tables read by
+        Warp code), ``"packed"`` (the C++ gather over (index, weight bits) pairs; the bridge's default) or
         ``"csr"`` (each lane walks its own row); the others kept to time the forms on one card. The cpu
         form reads CSR rows, by the C++ gather (``"native"``) or Warp's (``"csr"``): :data:`CPU_LAYOUTS`.
 

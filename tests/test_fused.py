@@ -26,7 +26,7 @@ def _variants(dev: str):
         return [(1, None, None), (8, None, None)]          # 9 frames: 8 + a partial block of 1
     return [(1, 32, "slice"), (1, 256, "slice"), (2, 64, "slice"), (3, 128, "slice"), (4, 512, "slice"),
             (3, 45, "slice"), (3, 128, "csr"), (3, 45, "native"), (1, 256, "native"), (2, 64, "native"),
-            (2, 512, "native"), (2, 45, "packed"), (3, 128, "packed")]
+            (2, 512, "native"), (2, 45, "packed"), (3, 128, "packed"), (1, 256, "packed"), (2, 512, "packed")]
 
 
 @pytest.mark.parametrize("local", [False, True], ids=["global", "local"])

@@ -19,9 +19,9 @@ try:        # the fused kernels need Warp's tile API (tile_scatter_masked, block
 except (AttributeError, TypeError, ImportError):      # pragma: no cover - depends on the Warp version
     FK = None
 
-# The tables the CUDA form reads (the kernel module's list): sliced ELL read by a C++ gather ("native",
-# the default; "packed", over (index, weight) pairs, not yet timed) or by Warp's ("slice"), or CSR
-# ("csr"); the others kept to time the forms on one card.
+# The tables the CUDA form reads (the kernel module's list): sliced ELL read by a C++ gather over (index,
+# weight) pairs ("packed", the default) or over separate index and weight arrays ("native"), or by Warp's
+# ("slice"), or CSR ("csr"); the others kept to time the forms on one card.
 # A form with one lane per frame (48721ab) measured slower on an H200 and was removed.
 LAYOUTS = FK.LAYOUTS if FK is not None else ("slice", "native", "packed", "csr")
 
@@ -72,13 +72,15 @@ KERNEL_CHOICES = ("auto", "fused", "multi")
 # C++ gather ("native", kernels/fused.py _ARRAY_GATHER) or Warp's ("csr"): the same sums in the same
 # order, bit for bit; on this project's 2-core VM (paper scale, 2,000 frames, alternating, 2026-12-24)
 # 102-126 ms against 143-151 ms, and bench.interleaved times both.
-# cuda: 2 frames, 512 threads, the C++ gather over the sliced-ELL tables ordered for the banks, the
-# fastest measured on an H200 (paper scale, F = 100k, alternating in one process: 23.9 ms, 12.6% of the
-# copy floor, against 26.8-27.0 ms at 3 x 512, 26.7 at 3 x 1024 with 64 registers, 30.0-30.3 for Warp's
-# gather at either shape and 54.2 ms for the multi-launch kernels;
-# bench/results/cuda-h200-2026-12-24-gather-*.json).
+# cuda: 2 frames, 512 threads, the C++ gather over (index, weight bits) pairs ("packed": one 64-bit table
+# load per entry) of the sliced-ELL tables ordered for the banks, the fastest measured on an H200 (paper
+# scale, F = 100k, alternating in one process: 23.75 / 23.76 ms, 12.7% of the copy floor, against 24.03 /
+# 23.91 for two 32-bit loads per entry ("native"), 24.76 / 24.75 for 16-bit indices with coded weights (since
+# dropped), 30.2 for Warp's gather ("slice"); 26.4-27.2 ms at 3 x 512 and 3 x 1024; 54.2 ms for the
+# multi-launch kernels; bench/results/cuda-h200-2026-12-24-packed-*.json; native was the default from
+# bench/results/cuda-h200-2026-12-24-gather-*.json until then).
 # Before (2026-12-21, H100): 3 x 512 with Warp's gather, 40.7 ms against 63.2 ms multi-launch.
-FUSED_DEFAULTS = {"cpu": (8, 1, "native"), "cuda": (2, 512, "native")}
+FUSED_DEFAULTS = {"cpu": (8, 1, "native"), "cuda": (2, 512, "packed")}
 # Threads of the one block that runs a preview frame on CUDA.
 PREVIEW_BLOCK_DIM = 1024
 
