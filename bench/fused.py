@@ -384,7 +384,18 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                               extra=same_as_preview)
                 if dev.is_cuda:
                     od = wp.array(one, dtype=wp.vec3, device=device)
-                    timed(lambda: p.preview(od), f"warp preview, device in/out, {name}", f"device {name}", sync=sync)
+
+                    def device_equal():
+                        return dict(equal_to_preview=bool(np.array_equal(p.preview(od).numpy(), got)))
+                    timed(lambda: p.preview(od), f"warp preview, device in/out, {name}", f"device {name}", sync=sync,
+                          extra=device_equal)
+                    if p._preview.direct_host:    # the A/B of PreviewGraphs.device_direct, each way
+                        default = p._preview.device_direct
+                        for direct, how in ((True, "one relaunched launch"), (False, "copies and graph")):
+                            p._preview.device_direct = direct
+                            timed(lambda: p.preview(od), f"warp preview, device in/out, {how}, {name}",
+                                  f"device, {how} {name}", sync=sync, extra=device_equal)
+                        p._preview.device_direct = default
 
         def host():
             # host data

@@ -173,6 +173,41 @@ def test_registered_numpy_preview(tables, device):  # noqa: F811
     assert R.registered_count() == before                  # (``one`` went staged: never registered)
 
 
+def test_device_frames_preview_in_place(tables, device):  # noqa: F811
+    """Device-resident preview frames (CUDA, grid form), with ``PreviewGraphs.device_direct`` on (the
+    form's one launch relaunched with each frame's and result's addresses, no copy, no graph) and off
+    (the default: copy into a captured buffer, replay, copy out): equal bit for bit to the host preview
+    of the same frame, for the rows of one device batch (a new address every frame), a (V, 3) float32
+    array, results left on the device's stream until read, a torch tensor where torch is installed.
+    cpu: device frames run the batch kernels, bit for bit as ``retarget``."""
+    N, A, s = tables
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(37), True, frames=5)
+    p = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k)
+    anim = S.astype(np.float32)
+    ref = [p.preview(anim[f]) for f in range(5)]
+    batch = wp.array(anim, dtype=wp.vec3, device=p.device)
+    if p.device.is_cpu:
+        assert np.array_equal(p.preview(batch[2]).numpy(), p.retarget(anim[2]))
+        return
+    assert p.preview_form == "grid" and not p._preview.device_direct
+    assert np.array_equal(p.preview(batch[3]).numpy(), ref[3]) and "device" in p._preview._cache
+    p._preview.device_direct = True
+    outs = [p.preview(batch[f]) for f in (0, 3, 4, 3, 1)]       # launched, not waited for
+    for f, o in zip((0, 3, 4, 3, 1), outs):
+        assert o.device == p.device and o.shape == (anim.shape[1],) and np.array_equal(o.numpy(), ref[f]), f
+    assert "direct" in p._preview._cache
+    flat = wp.array(anim[2], dtype=wp.float32, device=p.device)
+    got = p.preview(flat)
+    assert got.shape == (anim.shape[1], 3) and np.array_equal(got.numpy(), ref[2])
+    try:
+        import torch
+    except ImportError:
+        torch = None
+    if torch is not None:
+        t = torch.from_numpy(anim[4]).to(wp.device_to_torch(p.device))
+        assert np.array_equal(p.preview(t).cpu().numpy(), ref[4])
+
+
 @pytest.mark.parametrize("sizes", [[10, 20], [97, 354, 1342, 5214], [97, 354, 1342, 5214, 20542, 81534]])
 @pytest.mark.parametrize("sms", [1, 16, 132])
 def test_default_launch_covers_the_widest_stage(sizes, sms):

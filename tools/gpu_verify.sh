@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The GPU verification run of docs/gpu-verification.md, most important first (a lent machine's time is
 # short): the CUDA tests (serially, so one process writes the per-stage error table), bench/fused.py at
-# paper scale, the host-memory registration probe, the rest of the suite, then bench/fused.py at
-# production scale.
+# paper scale and the device-frame preview's A/B, the host-memory registration probe, the rest of the
+# suite, then bench/fused.py at production scale.
 # Usage (repository root, warp and the test wheels importable): bash tools/gpu_verify.sh OUT_DIR [STAGES]
 # STAGES: some of "cuda paper host rest production" (all by default), so a lease too short for the whole
 # run can take its parts in two calls.
@@ -16,12 +16,13 @@ nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | 
 python3 -c "import warp, numpy, scipy; print('warp', warp.__version__, 'numpy', numpy.__version__, 'scipy', scipy.__version__)" | tee -a "$out/gpu.txt"
 cuda_tests="tests/test_warp_backend.py tests/test_backend_dispatch.py tests/test_warp_bridge.py tests/test_fused.py tests/test_grid_preview.py tests/test_pipeline.py"
 if has cuda; then
-  WARPWAVE_STAGE_ERRORS="$out/stage_errors.json" timeout 240 python3 -m pytest -q -rs $cuda_tests > "$out/cuda_tests.txt" 2>&1
+  WARPWAVE_STAGE_ERRORS="$out/stage_errors.json" timeout 300 python3 -m pytest -q -rs $cuda_tests > "$out/cuda_tests.txt" 2>&1
   echo "cuda tests rc=$?"; tail -4 "$out/cuda_tests.txt"
 fi
 if has paper; then
   timeout 60 python3 -m bench.fused --export "$plans" --only paper > "$out/export.txt" 2>&1
   timeout 90 python3 -m bench.fused --plans "$plans" --device cuda --only paper --frames 100000 --out "$out/paper" 2>&1 | tail -14
+  timeout 60 python3 tools/probe_device_preview.py "$plans" > "$out/device_preview.jsonl" 2>/dev/null; tail -3 "$out/device_preview.jsonl"
 fi
 if has host; then
   timeout 40 python3 tools/probe_host_register.py 1.0 > "$out/host_register.json" 2>&1; tail -2 "$out/host_register.json"

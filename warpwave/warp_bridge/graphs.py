@@ -3,8 +3,9 @@
 A preview frame on CUDA replays one CUDA graph: for host frames the copy into the device, the whole
 launch sequence and the copy back through pinned buffers; for device frames the launch sequence
 between two captured device buffers (the frame is copied in and the result out around the replay, so
-the graph's buffer addresses never change). On cpu the launches are recorded once (``Launch``
-commands) and replayed, which skips the per-launch argument packing.
+the graph's buffer addresses never change; :attr:`PreviewGraphs.device_direct` instead relaunches the
+grid form's one kernel with the frame's and result's addresses, not yet timed). On cpu the launches
+are recorded once (``Launch`` commands) and replayed, which skips the per-launch argument packing.
 
 Where the launches read their input once and write their output once (``direct_host``: the grid
 preview, :mod:`warpwave.kernels.preview`), a host frame's graph has no copies at all: the kernel reads
@@ -32,6 +33,12 @@ class PreviewGraphs:
     # CUDA, ``direct_host``: host frames read and written by the kernel in pinned memory, no copy nodes.
     # False: the graph of copy in, launches, copy out (the A/B of tools/probe_host_paths.py).
     zero_copy = True
+    # CUDA, ``direct_host``: device frames read and written in place by the form's one launch, relaunched
+    # with their addresses (True), or copied into a captured buffer, the graph replayed, the result copied
+    # out (False, the default). Prepared 2026-12-24 and not yet run on a card (the device in / device out
+    # preview measured 96-183 us on H200s against 46-58 us for pinned or NumPy frames, whose graph or
+    # relaunch has no copy nodes); bench/fused.py and tools/probe_device_preview.py time both.
+    device_direct = False
     # Graphs kept for pinned frame / pinned result pairs (:meth:`run_pinned`); the least recently used
     # pair's graph goes first.
     PINNED_GRAPHS = 4
@@ -88,6 +95,15 @@ class PreviewGraphs:
         no graph and no copy: the launch (the grid form's one kernel) is recorded on the first call and
         relaunched with the two addresses set, so every new pair of buffers costs no capture (a preview
         loop over the frames of one registered animation). Waits for the result."""
+        d = self._direct(src_ptr, dst_ptr)
+        d["cmd"].launch(d["stream"])
+        wp.synchronize_stream(d["stream"])
+
+    def _direct(self, src_ptr: int, dst_ptr: int) -> dict:
+        """The ``direct_host`` form's one launch, recorded on first use, with its two array arguments set
+        to ``src_ptr`` and ``dst_ptr`` ((1, v) vec3 each, contiguous; device memory or host memory mapped
+        into the device). The driver copies a launch's arguments when it is enqueued, so the next call
+        may set new addresses while this launch is still running."""
         d = self._cache.get("direct")
         if d is None:
             rec = []
@@ -102,8 +118,7 @@ class PreviewGraphs:
             d["cmd"].set_param_by_name_from_ctype("dst", d["dst"])
             self._cache["direct"] = d
         d["src"].data, d["dst"].data = src_ptr, dst_ptr
-        d["cmd"].launch(d["stream"])
-        wp.synchronize_stream(d["stream"])
+        return d
 
     def _on_device(self, ptr: int) -> wp.array:
         """A (1, v) vec3 device array at address ``ptr``: host memory mapped into the device (pinned, or
@@ -157,8 +172,23 @@ class PreviewGraphs:
         return p
 
     def device_step(self):
-        """(CUDA) An enqueue-style ``run(src (1, v), dst (1, v), *_)`` for a device-resident frame: copy
-        into the captured input buffer, replay the captured graph, copy out (all on the device)."""
+        """(CUDA) An enqueue-style ``run(src (1, v), dst (1, v), *_)`` for a device-resident frame, on the
+        device's current stream (torch's, for tensors), not waited for. ``direct_host`` (the grid form)
+        and :attr:`device_direct`: its one launch relaunched with the frame's and the result's addresses
+        (:meth:`_direct`), no copy and no graph. Otherwise: copy into the captured input buffer, replay
+        the captured graph, copy out (all on the device)."""
+        if self.direct_host and self.device_direct:
+            def run_direct(src, dst, *_):
+                if not (src.is_contiguous and dst.is_contiguous):
+                    return self._device_graph_step()(src, dst)
+                d = self._direct(src.ptr, dst.ptr)
+                d["cmd"].launch(wp.get_stream(self.device))
+
+            return run_direct
+        return self._device_graph_step()
+
+    def _device_graph_step(self):
+        """The copy in, graph replay, copy out form of :meth:`device_step`."""
         p = self._cache.get("device")
         v = self.v
         if p is None:
