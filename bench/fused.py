@@ -389,12 +389,12 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                         return dict(equal_to_preview=bool(np.array_equal(p.preview(od).numpy(), got)))
                     timed(lambda: p.preview(od), f"warp preview, device in/out, {name}", f"device {name}", sync=sync,
                           extra=device_equal)
-                    if p._preview.direct_host:    # the A/B of PreviewGraphs.device_direct, each way
+                    if p._preview.direct_host:    # PreviewGraphs.device_direct the other way than the default
                         default = p._preview.device_direct
-                        for direct, how in ((True, "one relaunched launch"), (False, "copies and graph")):
-                            p._preview.device_direct = direct
-                            timed(lambda: p.preview(od), f"warp preview, device in/out, {how}, {name}",
-                                  f"device, {how} {name}", sync=sync, extra=device_equal)
+                        how = "copies and graph" if default else "one relaunched launch"
+                        p._preview.device_direct = not default
+                        timed(lambda: p.preview(od), f"warp preview, device in/out, {how}, {name}",
+                              f"device, {how} {name}", sync=sync, extra=device_equal)
                         p._preview.device_direct = default
 
         def host():

@@ -22,7 +22,8 @@ fi
 if has paper; then
   timeout 60 python3 -m bench.fused --export "$plans" --only paper > "$out/export.txt" 2>&1
   timeout 90 python3 -m bench.fused --plans "$plans" --device cuda --only paper --frames 100000 --out "$out/paper" 2>&1 | tail -14
-  timeout 60 python3 tools/probe_device_preview.py "$plans" > "$out/device_preview.jsonl" 2>/dev/null; tail -3 "$out/device_preview.jsonl"
+  timeout 90 python3 tools/probe_host_paths.py --plans "$plans" --only paper --preview-only --out "$out/preview_paths.json" \
+    2>&1 | grep "preview device"
 fi
 if has host; then
   timeout 40 python3 tools/probe_host_register.py 1.0 > "$out/host_register.json" 2>&1; tail -2 "$out/host_register.json"

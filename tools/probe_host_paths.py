@@ -1,6 +1,7 @@
 """Probe: the host-data paths of a CUDA pipeline, old against new, in one process.
 
-    python tools/probe_host_paths.py --plans .plans [--only paper production] [--device cuda] [--out FILE]
+    python tools/probe_host_paths.py --plans .plans [--only paper production] [--device cuda] [--preview-only]
+                                     [--out FILE]
 
 For each plan exported by ``python -m bench.fused --export DIR`` (bench.fused.Plan, its default pipeline):
 
@@ -11,7 +12,8 @@ For each plan exported by ``python -m bench.fused --export DIR`` (bench.fused.Pl
   (``NumpyCuda.copy_threads``); every round runs each variant once (the order rotated), medians;
 - the preview, host in / host out, per form (``--forms``): the graph's own copies or the pinned buffers
   read and written by the kernel in place (``PreviewGraphs.zero_copy``); median of blocks of calls,
-  rounds interleaved; device in / device out beside;
+  rounds interleaved; device in / device out, copy in, graph, copy out against the grid form's one launch
+  relaunched with the frame's addresses (``PreviewGraphs.device_direct``), rounds interleaved;
 - Warp's host-side cost per call of the calls a preview makes, and the host memcpy of a frame;
 - every new path against the old one, bit for bit.
 
@@ -186,11 +188,39 @@ def preview(wp, PreviewGraphs, p, plan, calls: int, block: int, dev) -> list[dic
                          zero_copy=bool(states[name].host().get("zero_copy", False)), calls=block * len(bs),
                          median_us=1e6 * m, min_block_us=1e6 * min(b["median_s"] for b in bs),
                          speedup_vs_old=old / m, equal_to_old=all(np.array_equal(g, r) for g, r in zip(got, ref))))
-    od = wp.array(one, dtype=wp.vec3, device=dev)
-    m = measure(lambda: p.preview(od), sync=lambda: wp.synchronize_device(dev), warmup=3, min_repeats=calls,
-                max_repeats=calls, budget_s=0)
-    rows.append(dict(workload=plan.name, path=f"preview device in/out, {p.preview_form}", calls=calls,
-                     median_us=1e6 * m["median_s"]))
+    rows += device_preview(wp, PreviewGraphs, p, plan, calls, block, dev)
+    return rows
+
+
+def device_preview(wp, PreviewGraphs, p, plan, calls: int, block: int, dev) -> list[dict]:
+    """Preview device in / out of ``p``'s form: copy into a captured buffer, graph, copy out against the
+    form's one launch relaunched with the frame's and result's addresses (``PreviewGraphs.device_direct``,
+    where the form allows it), rounds interleaved, each against the first bit for bit on two frames."""
+    frames = [wp.array(f, dtype=wp.vec3, device=dev) for f in plan.frames(2, start=7)]
+    variants = {"copies and graph": dict(device_direct=False)}
+    if p._preview.direct_host:
+        variants["one relaunched launch"] = dict(device_direct=True)
+
+    def sync():
+        wp.synchronize_device(dev)
+
+    def run(name):
+        with attrs(PreviewGraphs, variants[name]):
+            return measure(lambda: p.preview(frames[0]), sync=sync, warmup=3, min_repeats=block,
+                           max_repeats=block, budget_s=0)
+
+    blocks = rounds(variants, run, max(1, -(-calls // block)))
+    first = next(iter(variants))
+    old = statistics.median(b["median_s"] for b in blocks[first])
+    rows, ref = [], None
+    for name, bs in blocks.items():
+        with attrs(PreviewGraphs, variants[name]):
+            got = [p.preview(f).numpy() for f in (frames[0], frames[1], frames[0])]
+        ref = got if ref is None else ref
+        m = statistics.median(b["median_s"] for b in bs)
+        rows.append(dict(workload=plan.name, path=f"preview device in/out, {p.preview_form}, {name}",
+                         calls=block * len(bs), median_us=1e6 * m, min_block_us=1e6 * min(b["median_s"] for b in bs),
+                         speedup_vs_old=old / m, equal_to_old=all(np.array_equal(g, r) for g, r in zip(got, ref))))
     return rows
 
 
@@ -215,6 +245,7 @@ def main(argv=None) -> int:
     ap.add_argument("--calls", type=int, default=600, help="preview calls per variant (>= 300)")
     ap.add_argument("--block", type=int, default=50, help="preview calls per timed block")
     ap.add_argument("--forms", nargs="*", default=["grid", "split"], help="preview forms to time")
+    ap.add_argument("--preview-only", action="store_true", help="time the previews, not the batch paths")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "bench/out/probe_host_paths.json")
     a = ap.parse_args(argv)
     from bench.suite import _kernels_shim
@@ -234,7 +265,8 @@ def main(argv=None) -> int:
                          warp=wp.__version__, numpy=np.__version__,
                          defaults=dict(copy_threads=NumpyCuda.copy_threads,
                                        overlap_host_copies=NumpyCuda.overlap_host_copies,
-                                       zero_copy=PreviewGraphs.zero_copy)), rows=[], call_costs_us={})
+                                       zero_copy=PreviewGraphs.zero_copy,
+                                       device_direct=PreviewGraphs.device_direct)), rows=[], call_costs_us={})
     a.out.parent.mkdir(parents=True, exist_ok=True)
     for name in a.only:
         plan = Plan(a.plans / f"plan-{name}.npz")
@@ -246,7 +278,8 @@ def main(argv=None) -> int:
         for form in a.forms:
             p.preview_form = form
             res["rows"] += preview(wp, PreviewGraphs, p, plan, max(300, a.calls), a.block, dev)
-        res["rows"] += batch(wp, NumpyCuda, p, plan, frames, a.rounds, dev)
+        if not a.preview_only:
+            res["rows"] += batch(wp, NumpyCuda, p, plan, frames, a.rounds, dev)
         a.out.write_text(json.dumps(res, indent=1))
     print(table(res["rows"]))
     for name, costs in res["call_costs_us"].items():

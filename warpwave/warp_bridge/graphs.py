@@ -37,7 +37,7 @@ class PreviewGraphs:
     # with their addresses (True), or copied into a captured buffer, the graph replayed, the result copied
     # out (False, the default). Prepared 2026-12-24 and not yet run on a card (the device in / device out
     # preview measured 96-183 us on H200s against 46-58 us for pinned or NumPy frames, whose graph or
-    # relaunch has no copy nodes); bench/fused.py and tools/probe_device_preview.py time both.
+    # relaunch has no copy nodes); bench/fused.py and tools/probe_host_paths.py time both.
     device_direct = False
     # Graphs kept for pinned frame / pinned result pairs (:meth:`run_pinned`); the least recently used
     # pair's graph goes first.
@@ -178,17 +178,11 @@ class PreviewGraphs:
         (:meth:`_direct`), no copy and no graph. Otherwise: copy into the captured input buffer, replay
         the captured graph, copy out (all on the device)."""
         if self.direct_host and self.device_direct:
-            def run_direct(src, dst, *_):
-                if not (src.is_contiguous and dst.is_contiguous):
-                    return self._device_graph_step()(src, dst)
+            def run_in_place(src, dst, *_):     # the device adapters hand contiguous (1, v) arrays
                 d = self._direct(src.ptr, dst.ptr)
                 d["cmd"].launch(wp.get_stream(self.device))
 
-            return run_direct
-        return self._device_graph_step()
-
-    def _device_graph_step(self):
-        """The copy in, graph replay, copy out form of :meth:`device_step`."""
+            return run_in_place
         p = self._cache.get("device")
         v = self.v
         if p is None:
