@@ -189,16 +189,20 @@ def test_device_frames_preview_in_place(tables, device):  # noqa: F811
     if p.device.is_cpu:
         assert np.array_equal(p.preview(batch[2]).numpy(), p.retarget(anim[2]))
         return
-    assert p.preview_form == "grid" and not p._preview.device_direct
-    assert np.array_equal(p.preview(batch[3]).numpy(), ref[3]) and "device" in p._preview._cache
+    from warpwave.warp_bridge.graphs import PreviewGraphs
+
+    assert p.preview_form == "grid" and p._preview.device_direct is PreviewGraphs.device_direct
     p._preview.device_direct = True
     outs = [p.preview(batch[f]) for f in (0, 3, 4, 3, 1)]       # launched, not waited for
     for f, o in zip((0, 3, 4, 3, 1), outs):
         assert o.device == p.device and o.shape == (anim.shape[1],) and np.array_equal(o.numpy(), ref[f]), f
-    assert "direct" in p._preview._cache
+    assert "direct" in p._preview._cache and "device" not in p._preview._cache     # no copy, no graph
     flat = wp.array(anim[2], dtype=wp.float32, device=p.device)
     got = p.preview(flat)
     assert got.shape == (anim.shape[1], 3) and np.array_equal(got.numpy(), ref[2])
+    p._preview.device_direct = False                             # copy in, graph, copy out
+    assert np.array_equal(p.preview(batch[3]).numpy(), ref[3]) and "device" in p._preview._cache
+    assert np.array_equal(p.preview(flat).numpy(), ref[2])
     try:
         import torch
     except ImportError:

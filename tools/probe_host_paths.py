@@ -13,7 +13,9 @@ For each plan exported by ``python -m bench.fused --export DIR`` (bench.fused.Pl
 - the preview, host in / host out, per form (``--forms``): the graph's own copies or the pinned buffers
   read and written by the kernel in place (``PreviewGraphs.zero_copy``); median of blocks of calls,
   rounds interleaved; device in / device out, copy in, graph, copy out against the grid form's one launch
-  relaunched with the frame's addresses (``PreviewGraphs.device_direct``), rounds interleaved;
+  relaunched with the frame's addresses (``PreviewGraphs.device_direct``), rounds interleaved, and the
+  relaunched form again after bursts of registered NumPy, pinned-graph and pinned-direct previews on the
+  same pipeline (:func:`direct_after_host`);
 - Warp's host-side cost per call of the calls a preview makes, and the host memcpy of a frame;
 - every new path against the old one, bit for bit.
 
@@ -221,6 +223,40 @@ def device_preview(wp, PreviewGraphs, p, plan, calls: int, block: int, dev) -> l
         rows.append(dict(workload=plan.name, path=f"preview device in/out, {p.preview_form}, {name}",
                          calls=block * len(bs), median_us=1e6 * m, min_block_us=1e6 * min(b["median_s"] for b in bs),
                          speedup_vs_old=old / m, equal_to_old=all(np.array_equal(g, r) for g, r in zip(got, ref))))
+    if p._preview.direct_host:
+        rows += direct_after_host(PreviewGraphs, p, plan, frames, ref[0], block, sync)
+    return rows
+
+
+def direct_after_host(PreviewGraphs, p, plan, frames, ref, block: int, sync) -> list[dict]:
+    """The relaunched device preview after the same pipeline ran host previews over mapped host memory
+    (registered NumPy, pinned through their graph, pinned by the direct launch): bench.fused's auto row
+    at production scale took 188-221 us there on H100s against 115-127 us on a pipeline that ran device
+    frames alone. Blocks of device previews after bursts of each kind, each block against the first."""
+    host = plan.frames(2, start=7).astype(np.float32)
+    outs = np.empty_like(host)
+    was = p.register_host
+    p.register_host = True
+    rows = []
+    try:
+        with attrs(PreviewGraphs, dict(device_direct=True)):
+            pin_in, pin_out = p.pinned_frames(1), p.pinned_frames(1)
+            pin_in.numpy()[0] = host[0]
+            bursts = {"after registered NumPy previews": lambda: p.preview(host[0], out=outs[0]),
+                      "after pinned previews (their graph)": lambda: p.preview(pin_in[0], out=pin_out[0]),
+                      "after pinned direct launches": lambda: p._preview.run_direct(pin_in[0].ptr, pin_out[0].ptr)}
+            for label in ("before", *bursts, "again, no host previews between"):
+                for _ in range(20 if label in bursts else 0):
+                    bursts[label]()
+                m = measure(lambda: p.preview(frames[0]), sync=sync, warmup=3, min_repeats=4 * block,
+                            max_repeats=4 * block, budget_s=0)
+                got = p.preview(frames[0]).numpy()
+                rows.append(dict(workload=plan.name, path=f"preview device in/out, {p.preview_form}, one relaunched "
+                                 f"launch, {label}", calls=4 * block, median_us=1e6 * m["median_s"],
+                                 equal_to_old=bool(np.array_equal(got, ref))))
+            rows[1]["registered_used"] = "direct" in p._preview._cache and bool(np.array_equal(outs[0], ref))
+    finally:
+        p.register_host = was
     return rows
 
 

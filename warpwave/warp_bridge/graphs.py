@@ -4,8 +4,8 @@ A preview frame on CUDA replays one CUDA graph: for host frames the copy into th
 launch sequence and the copy back through pinned buffers; for device frames the launch sequence
 between two captured device buffers (the frame is copied in and the result out around the replay, so
 the graph's buffer addresses never change; :attr:`PreviewGraphs.device_direct` instead relaunches the
-grid form's one kernel with the frame's and result's addresses, not yet timed). On cpu the launches
-are recorded once (``Launch`` commands) and replayed, which skips the per-launch argument packing.
+grid form's one kernel with the frame's and result's addresses). On cpu the launches are recorded
+once (``Launch`` commands) and replayed, which skips the per-launch argument packing.
 
 Where the launches read their input once and write their output once (``direct_host``: the grid
 preview, :mod:`warpwave.kernels.preview`), a host frame's graph has no copies at all: the kernel reads
@@ -35,9 +35,11 @@ class PreviewGraphs:
     zero_copy = True
     # CUDA, ``direct_host``: device frames read and written in place by the form's one launch, relaunched
     # with their addresses (True), or copied into a captured buffer, the graph replayed, the result copied
-    # out (False, the default). Prepared 2026-12-24 and not yet run on a card (the device in / device out
-    # preview measured 96-183 us on H200s against 46-58 us for pinned or NumPy frames, whose graph or
-    # relaunch has no copy nodes); bench/fused.py and tools/probe_host_paths.py time both.
+    # out (False, the default). On H100s, 2026-12-24, equal bit for bit and faster in every alternating
+    # A/B (tools/probe_host_paths.py --preview-only: paper scale 92.5 / 83.3 against 104.1 / 93.6 us,
+    # production 128.0 against 141.0), but slower in one context, unexplained: bench.fused's default
+    # pipeline at production scale after its device batch and host rows, 188-221 us against 128-143
+    # (three runs; bench/results/cuda-h100-2026-12-24-device-preview.json). Off until that is understood.
     device_direct = False
     # Graphs kept for pinned frame / pinned result pairs (:meth:`run_pinned`); the least recently used
     # pair's graph goes first.
