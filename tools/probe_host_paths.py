@@ -229,10 +229,12 @@ def device_preview(wp, PreviewGraphs, p, plan, calls: int, block: int, dev) -> l
 
 
 def direct_after_host(PreviewGraphs, p, plan, frames, ref, block: int, sync) -> list[dict]:
-    """The relaunched device preview after the same pipeline ran host previews over mapped host memory
-    (registered NumPy, pinned through their graph, pinned by the direct launch): bench.fused's auto row
-    at production scale took 188-221 us there on H100s against 115-127 us on a pipeline that ran device
-    frames alone. Blocks of device previews after bursts of each kind, each block against the first."""
+    """The relaunched device preview after the same pipeline ran host previews (registered NumPy, staged
+    NumPy out=, 16 registered frames then freed as bench.fused does, pinned through their graph, pinned
+    by the direct launch): bench.fused's auto row at production scale took 188-221 us after its host rows
+    on H100s against 115-131 us on pipelines that ran device frames alone (the registered, pinned-graph
+    and pinned-direct bursts found nothing on 2026-12-24; the staged and 16-frame ones came after). Blocks of device previews after bursts of
+    each kind, each block against the first."""
     host = plan.frames(2, start=7).astype(np.float32)
     outs = np.empty_like(host)
     was = p.register_host
@@ -242,7 +244,21 @@ def direct_after_host(PreviewGraphs, p, plan, frames, ref, block: int, sync) -> 
         with attrs(PreviewGraphs, dict(device_direct=True)):
             pin_in, pin_out = p.pinned_frames(1), p.pinned_frames(1)
             pin_in.numpy()[0] = host[0]
+
+            def staged():                   # NumPy out= through the pinned buffers (not registered)
+                p.register_host = False
+                p.preview(host[1], out=outs[1])
+                p.register_host = True
+
+            def animation():                # bench.fused's 16 registered frames in turn, then freed
+                anim = np.ascontiguousarray(np.broadcast_to(host[0], (16,) + host[0].shape))
+                res = np.empty_like(anim)
+                for i in range(16):
+                    p.preview(anim[i], out=res[i])
+
             bursts = {"after registered NumPy previews": lambda: p.preview(host[0], out=outs[0]),
+                      "after staged NumPy out= previews": staged,
+                      "after 16 registered frames in turn, freed": animation,
                       "after pinned previews (their graph)": lambda: p.preview(pin_in[0], out=pin_out[0]),
                       "after pinned direct launches": lambda: p._preview.run_direct(pin_in[0].ptr, pin_out[0].ptr)}
             for label in ("before", *bursts, "again, no host previews between"):
