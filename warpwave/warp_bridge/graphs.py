@@ -38,8 +38,8 @@ class PreviewGraphs:
     # out (False, the default). On H100s, 2026-12-24, equal bit for bit and faster in every alternating
     # A/B (tools/probe_host_paths.py --preview-only: paper scale 92.5 / 83.3 against 104.1 / 93.6 us,
     # production 128.0 against 141.0), but slower in one context, unexplained: bench.fused's default
-    # pipeline at production scale after its device batch and host rows, 188-221 us against 128-143
-    # (three runs; bench/results/cuda-h100-2026-12-24-device-preview.json). Off until that is understood.
+    # pipeline at production scale, after the process's device batch and its own host preview rows,
+    # 188-221 us against 128-143 (three runs; bench/RESULTS.md, 2026-12-24). Off until that is understood.
     device_direct = False
     # Graphs kept for pinned frame / pinned result pairs (:meth:`run_pinned`); the least recently used
     # pair's graph goes first.
