@@ -14,8 +14,8 @@ For each plan exported by ``python -m bench.fused --export DIR`` (bench.fused.Pl
   read and written by the kernel in place (``PreviewGraphs.zero_copy``); median of blocks of calls,
   rounds interleaved; device in / device out, copy in, graph, copy out against the grid form's one launch
   relaunched with the frame's addresses (``PreviewGraphs.device_direct``), rounds interleaved, and the
-  relaunched form again after bursts of registered NumPy, pinned-graph and pinned-direct previews on the
-  same pipeline (:func:`direct_after_host`);
+  relaunched form again after bursts of registered NumPy, staged NumPy ``out=``, 16 registered frames,
+  pinned-graph and pinned-direct previews on the same pipeline (:func:`direct_after_host`);
 - Warp's host-side cost per call of the calls a preview makes, and the host memcpy of a frame;
 - every new path against the old one, bit for bit.
 
@@ -231,10 +231,10 @@ def device_preview(wp, PreviewGraphs, p, plan, calls: int, block: int, dev) -> l
 def direct_after_host(PreviewGraphs, p, plan, frames, ref, block: int, sync) -> list[dict]:
     """The relaunched device preview after the same pipeline ran host previews (registered NumPy, staged
     NumPy out=, 16 registered frames then freed as bench.fused does, pinned through their graph, pinned
-    by the direct launch): bench.fused's auto row at production scale took 188-221 us after its host rows
-    on H100s against 115-131 us on pipelines that ran device frames alone (the registered, pinned-graph
-    and pinned-direct bursts found nothing on 2026-12-24; the staged and 16-frame ones came after). Blocks of device previews after bursts of
-    each kind, each block against the first."""
+    by the direct launch): bench.fused's auto row at production scale took 188-221 us after its host
+    rows on H100s against 115-131 us on pipelines that ran device frames alone (the registered,
+    pinned-graph and pinned-direct bursts found nothing on 2026-12-24; the staged and 16-frame ones came
+    after). Blocks of device previews after bursts of each kind, each block against the first."""
     host = plan.frames(2, start=7).astype(np.float32)
     outs = np.empty_like(host)
     was = p.register_host
