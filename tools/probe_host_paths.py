@@ -169,36 +169,48 @@ def preview(wp, PreviewGraphs, p, plan, calls: int, block: int, dev) -> list[dic
             p.preview_form = p.preview_form            # a new preview state for this variant
             p.preview(one)
             states[name] = p._preview
-    first = next(iter(variants))
-    ref = None
 
     def run(name):
         p._preview = states[name]
         with attrs(PreviewGraphs, variants[name]):
             return measure(lambda: p.preview(one), warmup=3, min_repeats=block, max_repeats=block, budget_s=0)
 
-    blocks = rounds(variants, run, max(1, -(-calls // block)))
-    rows = []
-    old = statistics.median(b["median_s"] for b in blocks[first])
-    for name, bs in blocks.items():
+    def outputs(name):
         p._preview = states[name]
         with attrs(PreviewGraphs, variants[name]):
-            got = [p.preview(f) for f in (one, two, one)]
-        ref = got if ref is None else ref
-        m = statistics.median(b["median_s"] for b in bs)
-        rows.append(dict(workload=plan.name, path=f"preview host in/out, {p.preview_form}, {name}",
-                         zero_copy=bool(states[name].host().get("zero_copy", False)), calls=block * len(bs),
-                         median_us=1e6 * m, min_block_us=1e6 * min(b["median_s"] for b in bs),
-                         speedup_vs_old=old / m, equal_to_old=all(np.array_equal(g, r) for g, r in zip(got, ref))))
-    rows += device_preview(wp, PreviewGraphs, p, plan, calls, block, dev)
+            return [p.preview(f) for f in (one, two, one)]
+
+    blocks = rounds(variants, run, max(1, -(-calls // block)))
+    rows, _ = block_rows(plan, blocks, block, outputs, f"preview host in/out, {p.preview_form}",
+                         lambda name: dict(zero_copy=bool(states[name].host().get("zero_copy", False))))
+    rows += device_preview(wp, PreviewGraphs, p, plan, (one, two), calls, block, dev)
     return rows
 
 
-def device_preview(wp, PreviewGraphs, p, plan, calls: int, block: int, dev) -> list[dict]:
-    """Preview device in / out of ``p``'s form: copy into a captured buffer, graph, copy out against the
-    form's one launch relaunched with the frame's and result's addresses (``PreviewGraphs.device_direct``,
-    where the form allows it), rounds interleaved, each against the first bit for bit on two frames."""
-    frames = [wp.array(f, dtype=wp.vec3, device=dev) for f in plan.frames(2, start=7)]
+def block_rows(plan, blocks: dict, block: int, outputs, path: str, extra=lambda name: {}) -> tuple[list[dict], list]:
+    """(rows, the first variant's outputs): one row per variant of ``blocks`` ({name: [measure() of a block
+    of ``block`` calls]}), the median of its blocks' medians, its fastest block, its speed against the
+    first variant's, and ``outputs(name)`` (a list of arrays) against the first variant's bit for bit;
+    ``extra(name)`` adds to its row."""
+    first = next(iter(blocks))
+    old = statistics.median(b["median_s"] for b in blocks[first])
+    rows, ref = [], None
+    for name, bs in blocks.items():
+        got = outputs(name)
+        ref = got if ref is None else ref
+        m = statistics.median(b["median_s"] for b in bs)
+        rows.append(dict(workload=plan.name, path=f"{path}, {name}", **extra(name), calls=block * len(bs),
+                         median_us=1e6 * m, min_block_us=1e6 * min(b["median_s"] for b in bs),
+                         speedup_vs_old=old / m, equal_to_old=all(np.array_equal(g, r) for g, r in zip(got, ref))))
+    return rows, ref
+
+
+def device_preview(wp, PreviewGraphs, p, plan, host, calls: int, block: int, dev) -> list[dict]:
+    """Preview device in / out of ``p``'s form on the two ``host`` frames copied to the device: copy into a
+    captured buffer, graph, copy out against the form's one launch relaunched with the frame's and result's
+    addresses (``PreviewGraphs.device_direct``, where the form allows it), rounds interleaved, each against
+    the first bit for bit on the two frames."""
+    frames = [wp.array(f, dtype=wp.vec3, device=dev) for f in host]
     variants = {"copies and graph": dict(device_direct=False)}
     if p._preview.direct_host:
         variants["one relaunched launch"] = dict(device_direct=True)
@@ -211,31 +223,26 @@ def device_preview(wp, PreviewGraphs, p, plan, calls: int, block: int, dev) -> l
             return measure(lambda: p.preview(frames[0]), sync=sync, warmup=3, min_repeats=block,
                            max_repeats=block, budget_s=0)
 
-    blocks = rounds(variants, run, max(1, -(-calls // block)))
-    first = next(iter(variants))
-    old = statistics.median(b["median_s"] for b in blocks[first])
-    rows, ref = [], None
-    for name, bs in blocks.items():
+    def outputs(name):
         with attrs(PreviewGraphs, variants[name]):
-            got = [p.preview(f).numpy() for f in (frames[0], frames[1], frames[0])]
-        ref = got if ref is None else ref
-        m = statistics.median(b["median_s"] for b in bs)
-        rows.append(dict(workload=plan.name, path=f"preview device in/out, {p.preview_form}, {name}",
-                         calls=block * len(bs), median_us=1e6 * m, min_block_us=1e6 * min(b["median_s"] for b in bs),
-                         speedup_vs_old=old / m, equal_to_old=all(np.array_equal(g, r) for g, r in zip(got, ref))))
+            return [p.preview(f).numpy() for f in (frames[0], frames[1], frames[0])]
+
+    blocks = rounds(variants, run, max(1, -(-calls // block)))
+    rows, ref = block_rows(plan, blocks, block, outputs, f"preview device in/out, {p.preview_form}")
     if p._preview.direct_host:
-        rows += direct_after_host(PreviewGraphs, p, plan, frames, ref[0], block, sync)
+        rows += direct_after_host(PreviewGraphs, p, plan, host, frames, ref[0], block, sync)
     return rows
 
 
-def direct_after_host(PreviewGraphs, p, plan, frames, ref, block: int, sync) -> list[dict]:
+def direct_after_host(PreviewGraphs, p, plan, host, frames, ref, block: int, sync) -> list[dict]:
     """The relaunched device preview after the same pipeline ran host previews (registered NumPy, staged
     NumPy out=, 16 registered frames then freed as bench.fused does, pinned through their graph, pinned
     by the direct launch): bench.fused's auto row at production scale took 188-221 us after its host
     rows on H100s against 115-131 us on pipelines that ran device frames alone (the registered,
     pinned-graph and pinned-direct bursts found nothing on 2026-12-24; the staged and 16-frame ones came
-    after). Blocks of device previews after bursts of each kind, each block against the first."""
-    host = plan.frames(2, start=7).astype(np.float32)
+    after). Blocks of device previews after bursts of each kind, each block against the first. ``host``:
+    the two frames of ``frames`` on the host."""
+    host = host.astype(np.float32)
     outs = np.empty_like(host)
     was = p.register_host
     p.register_host = True
@@ -270,7 +277,8 @@ def direct_after_host(PreviewGraphs, p, plan, frames, ref, block: int, sync) -> 
                 rows.append(dict(workload=plan.name, path=f"preview device in/out, {p.preview_form}, one relaunched "
                                  f"launch, {label}", calls=4 * block, median_us=1e6 * m["median_s"],
                                  equal_to_old=bool(np.array_equal(got, ref))))
-            rows[1]["registered_used"] = "direct" in p._preview._cache and bool(np.array_equal(outs[0], ref))
+                if label == "after registered NumPy previews":
+                    rows[-1]["registered_used"] = "direct" in p._preview._cache and bool(np.array_equal(outs[0], ref))
     finally:
         p.register_host = was
     return rows
