@@ -403,17 +403,23 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
             # (identical geometry renders identical pixels; at frame 100+ several hundred pixels of the
             # upright mouths' boxes change and 80+ of the rolled one's, which is small and sideways here.
             # A software-rendered page may draw a few frames behind the viewer: a few tries.)
-            _wait(lambda: viewer.stats()["frame"] >= 100, 30, "the frame to advance past 100")
+            # Each try waits for a frame in [100, 180) first: at the CI's 10 fps with slow screenshots three
+            # tries once ran past the ramp's end and wrapped to frame 3 (the loop plays on), so the frame
+            # is read just before each screenshot, not after the last one.
             for _ in range(3):
+                _wait(lambda: 100 <= viewer.stats()["frame"] < RAMP_FRAMES - 60, 40,
+                      "the frame to advance into [100, 180)")
+                shot_at = viewer.stats()
                 b = _shot(page, "playing")
                 moved = [_changed_count(a, b, box) for box in mouth_boxes]
                 if min(moved) >= 40:
                     break
             after = viewer.stats()
-            assert after["playing"] and 100 <= after["frame"] < RAMP_FRAMES - 1, after
+            assert shot_at["playing"] and after["playing"], after
+            assert 100 <= shot_at["frame"] < RAMP_FRAMES - 60, shot_at
             for k, n in enumerate(moved):
                 assert n >= 40, f"panel {k}: the mouth did not move while playing ({n} pixels of its box " \
-                    f"changed, viewer at frame {after['frame']})"
+                    f"changed, shot from frame {shot_at['frame']})"
             _step("frame advanced")
 
             # 3. switching details mode (paused, mouth open) changes the rolled target, not the source
