@@ -25,6 +25,7 @@ Prints a table and writes ``bench/out/any_topology.json``. Needs the ``test`` ex
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -68,8 +69,10 @@ def roughness(x0: np.ndarray, x: np.ndarray, faces: np.ndarray, mask: np.ndarray
     return np.asarray(out)
 
 
-def study(remesh, identities=(0, 1, 2, 3), factor=2.0, variants=("open", "closed"), edge=0.5, progress=None):
-    """One row per (identity, variant, pose); see the module docstring."""
+def study(remesh, identities=(0, 1, 2, 3), factor=2.0, variants=("open", "closed"), edge=0.5, progress=None,
+          options=None):
+    """One row per (identity, variant, pose); see the module docstring. options: the fit's
+    :class:`~warpwave.correspondence.FitOptions` (None: the defaults)."""
     from conftest_correspond import gt_points, retriangulated_identity
     from warpwave.pipeline import FaceRetargeter
 
@@ -86,7 +89,7 @@ def study(remesh, identities=(0, 1, 2, 3), factor=2.0, variants=("open", "closed
             truth = retriangulated_identity(shapes, closed=variant == "closed", identity=name, factor=factor,
                                             edge=edge)
             t1 = time.perf_counter()
-            target = remesh.transfer(truth["vertices"], truth["faces"], truth["landmarks"])
+            target = remesh.transfer(truth["vertices"], truth["faces"], truth["landmarks"], options=options)
             t2 = time.perf_counter()
             out = FaceRetargeter(remesh, target).retarget(frames)
             ident = truth["identity"]
@@ -121,6 +124,28 @@ def study(remesh, identities=(0, 1, 2, 3), factor=2.0, variants=("open", "closed
     return rows
 
 
+def fit_options(overrides):
+    """FitOptions from ``FIELD=VALUE`` strings over the defaults (a tuple field takes comma-separated
+    numbers). ValueError naming an unknown field."""
+    from warpwave.correspondence import FitOptions
+
+    base = FitOptions()
+    fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(FitOptions)}
+    changes = {}
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or key not in fields:
+            raise ValueError(f"--fit {item!r}: expected FIELD=VALUE with FIELD one of {sorted(fields)}")
+        old = fields[key]
+        if isinstance(old, tuple):
+            changes[key] = tuple(float(x) for x in value.split(","))
+        elif isinstance(old, str):
+            changes[key] = value
+        else:
+            changes[key] = type(old)(value)
+    return dataclasses.replace(base, **changes)
+
+
 def print_table(rows: list[dict]) -> None:
     print(f"{'target':<22} {'pose':<16} {'mean':>7} {'same':>7} {'ratio':>6} {'max':>7} {'same':>7} {'ratio':>6} "
           f"{'flip':>5} {'ref':>4} {'fill':>4} {'rough':>6} {'floor':>11}")
@@ -148,18 +173,23 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", default="open,closed")
     ap.add_argument("--edge", type=float, default=0.5)
     ap.add_argument("--levels", type=int, default=3)
+    ap.add_argument("--fit", nargs="*", default=[], metavar="FIELD=VALUE",
+                    help="FitOptions overrides, e.g. stiffness=100,50,20,10,5 iterations=4 (tuples comma-separated)")
     ap.add_argument("--out", default=str(OUT / "any_topology.json"))
     a = ap.parse_args(argv)
     from warpwave import remesh
 
+    options = fit_options(a.fit)
+
     v, f = ict_face()
     rm = remesh(v, f, levels=a.levels)
     rows = study(rm, [int(x) for x in a.identities.split(",")], a.factor, tuple(a.variants.split(",")), a.edge,
-                 progress=lambda i, var: print(f"identity{i:03d} {var} done", file=sys.stderr, flush=True))
+                 progress=lambda i, var: print(f"identity{i:03d} {var} done", file=sys.stderr, flush=True),
+                 options=options)
     print_table(rows)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"date": time.strftime("%Y-%m-%d"), "levels": a.levels, "command": command_line("python -m bench.any_topology", argv)}
+    meta = {"date": time.strftime("%Y-%m-%d"), "levels": a.levels, "fit": dataclasses.asdict(options), "command": command_line("python -m bench.any_topology", argv)}
     out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"wrote {out}")
     return 0

@@ -82,3 +82,16 @@ def test_command_line_records_no_machine_paths():
     got = command_line("python -m bench.fused", ["--plans", "/tmp/x/plans", "--out", str(repo / "bench" / "out"),
                                                  "--only", "paper", "/var/tmp/y", "rel/z"])
     assert got == "python -m bench.fused --plans <plans> --out bench/out --only paper <path> rel/z"
+
+
+def test_any_topology_fit_overrides():
+    """bench.any_topology's ``--fit FIELD=VALUE``: tuples comma-separated, other fields by their type,
+    an unknown field a ValueError naming it."""
+    from bench.any_topology import fit_options
+    from warpwave.correspondence import FitOptions
+
+    o = fit_options(["stiffness=100,10", "iterations=4", "landmark_weight=2.5", "model=affine"])
+    assert o == FitOptions(stiffness=(100.0, 10.0), iterations=4, landmark_weight=2.5, model="affine")
+    assert fit_options([]) == FitOptions()
+    with pytest.raises(ValueError, match="stifness"):
+        fit_options(["stifness=1"])

@@ -746,8 +746,11 @@ def test_write_read_round_trip(tmp_path_factory, frames, fmt):
 
 
 @pytest.mark.skipif(not HAVE_USD, reason="usd-core (pxr) is not installed")
-@pytest.mark.xfail(strict=True, reason="UsdWriter writes a 0-frame animation that UsdReader refuses ('holds no "
-                                       "mesh or points prim with points'); PC2/MDD/npy/npz round-trip 0 frames")
-def test_usd_zero_frame_round_trip(tmp_path):
-    write_animation(tmp_path / "empty.usda", np.zeros((0, 5, 3), np.float32))
-    assert open_animation(tmp_path / "empty.usda").read().shape == (0, 5, 3)
+@pytest.mark.parametrize("ext", ["usda", "usdc"])
+def test_usd_zero_frame_round_trip(tmp_path, ext):
+    """A 0-frame animation round-trips as PC2/MDD/npy/npz do: its vertex count is declared in the points
+    attribute's customData (the points have no value)."""
+    write_animation(tmp_path / f"empty.{ext}", np.zeros((0, 5, 3), np.float32))
+    with open_animation(tmp_path / f"empty.{ext}") as r:
+        assert (r.num_frames, r.num_vertices) == (0, 5)
+        assert r.read().shape == (0, 5, 3)

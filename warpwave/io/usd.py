@@ -159,6 +159,16 @@ def probe_crate(path, size: int) -> None:
                                    f"(exit status {run.returncode}); the file is corrupt")
 
 
+# customData key on the points attribute of an animation of no frames: its vertex count (int).
+NUM_VERTICES_KEY = "warpwave:numVertices"
+
+
+def _declared_vertices(attr) -> int | None:
+    """The vertex count a 0-frame animation declares on its points attribute, or None."""
+    n = attr.GetCustomDataByKey(NUM_VERTICES_KEY)
+    return int(n) if isinstance(n, int) and not isinstance(n, bool) and n > 0 else None
+
+
 class UsdReader(AnimationReader):
     """Time-sampled points of one USD prim. Extra attributes: ``prim_path``, ``times`` (F,) float64."""
 
@@ -180,10 +190,16 @@ class UsdReader(AnimationReader):
         self.prim_path = str(prim.GetPath())
         self._attr = UsdGeom.PointBased(prim).GetPointsAttr()
         samples = list(self._attr.GetTimeSamples())
-        self._codes = samples if samples else [Usd.TimeCode.Default()]
-        self.times = np.array(samples if samples else [0.0], dtype=np.float64)
-        first = self._get(0)
-        self.num_frames, self.num_vertices, self.dtype = len(self._codes), len(first), first.dtype
+        declared = _declared_vertices(self._attr)
+        if not samples and not self._attr.HasValue() and declared is not None:
+            # an animation of no frames, as UsdWriter writes one: its vertex count is declared instead
+            self._codes, self.times = [], np.zeros(0, dtype=np.float64)
+            self.num_frames, self.num_vertices, self.dtype = 0, declared, np.dtype(np.float32)
+        else:
+            self._codes = samples if samples else [Usd.TimeCode.Default()]
+            self.times = np.array(samples if samples else [0.0], dtype=np.float64)
+            first = self._get(0)
+            self.num_frames, self.num_vertices, self.dtype = len(self._codes), len(first), first.dtype
         if self.num_vertices == 0:
             raise AnimationFileError(self.path, f"prim {self.prim_path} has no points")
         lay = self._stage.GetRootLayer()
@@ -203,9 +219,10 @@ class UsdReader(AnimationReader):
         candidates = [p for p in self._stage.Traverse() if p.IsA(UsdGeom.PointBased)]
         timed = [p for p in candidates if UsdGeom.PointBased(p).GetPointsAttr().GetNumTimeSamples() > 0]
         with_points = [p for p in candidates if UsdGeom.PointBased(p).GetPointsAttr().HasValue()]
-        if not (timed or with_points):
+        declared = [p for p in candidates if _declared_vertices(UsdGeom.PointBased(p).GetPointsAttr()) is not None]
+        if not (timed or with_points or declared):
             raise AnimationFileError(self.path, "holds no mesh or points prim with points")
-        return (timed or with_points)[0]
+        return (timed or with_points or declared)[0]
 
     def _get(self, i: int) -> np.ndarray:
         try:
@@ -276,6 +293,10 @@ class UsdWriter:
         if self.num_frames:
             self.stage.SetStartTimeCode(self.start_time)
             self.stage.SetEndTimeCode(self.start_time + self.num_frames - 1)
+        else:
+            # No frames: the points attribute has no value, so its vertex count is declared in its
+            # customData for UsdReader (other tools see an empty prim).
+            self._points.SetCustomDataByKey(NUM_VERTICES_KEY, int(self.num_vertices))
         try:
             ok = self.stage.GetRootLayer().Export(self.fh.name)
         except Exception as e:
