@@ -138,6 +138,38 @@ def test_tight_mouth_rim_split(ict, ict_remesh3):
     assert err.max() < 0.1 and err.mean() < 0.03
 
 
+def test_rim_band_follows_the_rim_match(ict, ict_remesh3):
+    """The ring inside the target's own rims moves with the rim-to-rim match (rims.py, carry_rim_shift).
+    On identity003 as it is (factor 1), open variant, a vertex one ring inside the mouth rim by a corner
+    kept its closest fine point, 2.49 mm off its truth's, while its rim neighbours moved to theirs, and
+    5 faces between them flipped at jaw open (the reference: none). Measured with the band: no face
+    flipped beyond the reference's, that ring's largest source-point error 1.27 mm. Bounds: no extra
+    flip (the issue's), and 0.2 cm for the ring (the 0.249 cm before, over it, against the target's 0.5
+    cm edges)."""
+    from conftest_correspond import retriangulated_identity
+    from scipy.sparse.csgraph import dijkstra
+    from warpwave.mesh import MeshTopology, edge_adjacency
+
+    v, f = ict["neutral"], ict["faces"]
+    truth = retriangulated_identity({"neutral": v, "faces": f, "identity003": ict_face("identity003")[0]},
+                                    identity="identity003", factor=1.0)
+    tv, tf = truth["vertices"], truth["faces"]
+    t = ict_remesh3.transfer(tv, tf, truth["landmarks"])
+    topo = MeshTopology.from_faces(tf, len(tv))
+    hops = dijkstra(edge_adjacency(topo.edges, len(tv)), indices=np.concatenate(topo.inner_loops), min_only=True,
+                    unweighted=True, limit=1.5)
+    ring1 = np.flatnonzero(hops == 1)
+    assert t.quality.rim_band_shifted == len(ring1)
+    err = np.linalg.norm(t.source_map[ring1] @ v - gt_points(truth, f, v)[ring1], axis=1)
+    print(f"identity003 x1 ring inside the rims: source point off the ground truth mean {err.mean():.4f}, "
+          f"max {err.max():.4f} cm")
+    assert err.max() < 0.2
+    jaw = ict["jawOpen"] - v
+    out = FaceRetargeter(ict_remesh3, t).retarget(v[None] + jaw[None])[0]
+    ref = gt_points(truth, f, truth["identity"] + jaw)
+    real = tf[truth["gt_valid"][tf].all(axis=1)]
+    assert _flipped(tv, out, real) <= _flipped(tv, ref, real)
+
 # Figures on the other bundled identities (bench/any_topology.py: the same ground truth at 2x, the 12
 # poses of bench/quality.py), measured, open variant: identity001 mean ratio 1.00-1.45 outside the
 # lids, blink 2.61x, worst vertex up to 9.4x (surprise), 1 face flipped more than the reference

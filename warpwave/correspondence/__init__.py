@@ -17,7 +17,8 @@ source's ``hierarchy``:
    point (beyond the target's rim, or in an excluded region) keep their fitted position;
 4. each target vertex is located on the fitted fine mesh (``T``) and on the source's own surface
    (``source_map``), a vertex whose point is cut off from its whole ring's on the fine mesh moved to
-   the ring's sheet (:mod:`.consistency`); both rows are scaled by the vertex's *reach* weight: 1
+   the ring's sheet (:mod:`.consistency`), a vertex on one of the target's own rims matched rim to rim
+   and the ring inside it shifted with it (:mod:`.rims`); both rows are scaled by the vertex's *reach* weight: 1
    within ``blend_start`` of the fine mesh (1% of the target diagonal), a cosine fall to 0 over ``blend_width`` (5% of the
    diagonal) beyond it, so target parts the source does not cover keep their neutral, blended smoothly.
 """
@@ -39,7 +40,7 @@ from .landmarks import MIN_LANDMARKS, LandmarkPairs, resolve_pairs
 from .maps import bary_rows, reach_weight
 from .project import project_fine
 from .quality import CorrespondenceQuality
-from .rims import rim_points_on_fine
+from .rims import RIM_BAND_RINGS, carry_rim_shift, rim_points_on_fine
 from .target import TargetMesh, check_target
 
 __all__ = ["transfer", "FitOptions", "CorrespondenceQuality", "LandmarkPairs", "MIN_LANDMARKS", "BLEND_START",
@@ -52,7 +53,7 @@ MIN_ANGLE_DEG = 1.0    # a fine face with a smaller angle counts as degenerate
 
 def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, source_faces=None,
              regions=None, exclude=(), options: FitOptions | None = None, blend_start: float = BLEND_START,
-             blend_width: float = BLEND_WIDTH, progress=None):
+             blend_width: float = BLEND_WIDTH, rim_band_rings: int = RIM_BAND_RINGS, progress=None):
     """Put ``source``'s semi-regular connectivity on the target face (vertices, faces).
 
     Parameters
@@ -72,7 +73,9 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
         :func:`warpwave.data.ict_regions`); exclude : names of regions the target lacks (no data term,
         stiffer, e.g. ``("ears", "neck")``); parts beyond the target's rim are rejected without it.
     options : FitOptions of the non-rigid fit. blend_start, blend_width : the reach blend, fractions of
-        the target diagonal. progress : callable(step, iteration, change) or None.
+        the target diagonal. rim_band_rings : how many edge rings inside the target's own rims follow the
+        rim-to-rim match's shift (:func:`.rims.carry_rim_shift`; 0: none). progress : callable(step,
+        iteration, change) or None.
 
     Returns a Remesh with hierarchy (the source's), vertices (Vn, 3) (covered ones on the target surface,
     ``S @ neutral`` there; the rest keep their fitted position: use ``vertices``, not ``S @ neutral``, as
@@ -179,6 +182,12 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     # normalised arc length between the rim's corners, measured in source space (rims.py).
     ids, rface, rbary = rim_points_on_fine(pairs, target.topology, p_skin, lm_t, h.topology(h.levels), x_src,
                                            lm_rows @ x_src, ff)
+    # The band inside those rims follows the rims' shift from their closest points (rims.py, carry_rim_shift).
+    band = carry_rim_shift(ids, rface, rbary, tface, tbary, x_src, ff, np.asarray(target.topology.edges),
+                           rim_band_rings)
+    tdist[band] = np.linalg.norm(np.einsum("nk,nkd->nd", tbary[band], vertices_out[ff[tface[band]]]) - p_skin[band],
+                                 axis=1)
+    info["rim_band_shifted"] = int(band.size)
     tface[ids], tbary[ids] = rface, rbary
     tdist[ids] = np.linalg.norm(np.einsum("nk,nkd->nd", rbary, vertices_out[ff[rface]]) - p_skin[ids], axis=1)
     info["rim_matched"] = int(ids.size)
@@ -367,4 +376,5 @@ def _measure(x, ff, covered, target: TargetMesh, face_under, lm_rows, lm_t, reac
         landmark_mean=float(res.mean()), landmark_max=float(res.max()), reached=float(np.mean(rs >= 0.99)),
         reach_mean=float(rs.mean()), components=target.components, dropped_vertices=target.dropped_vertices,
         excluded=tuple(exclude), blend_start=d0, blend_width=width, seconds=seconds,
-        cut_off_repaired=info.get("cut_off_repaired", 0), rim_matched=info.get("rim_matched", 0), steps=info["steps"])
+        cut_off_repaired=info.get("cut_off_repaired", 0), rim_matched=info.get("rim_matched", 0),
+        rim_band_shifted=info.get("rim_band_shifted", 0), steps=info["steps"])

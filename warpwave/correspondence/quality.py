@@ -30,7 +30,8 @@ class CorrespondenceQuality:
     regions without a data term; seconds: wall time of the whole transfer; cut_off_repaired: target
     vertices whose closest fine point was cut off from their whole ring's and that were moved to the
     ring's sheet (:mod:`.consistency`); rim_matched: target vertices on the target's own mouth or eye
-    rims matched to the source's rim by arc length between the rim's corners (:mod:`.rims`).
+    rims matched to the source's rim by arc length between the rim's corners (:mod:`.rims`);
+    rim_band_shifted: target vertices inside those rims moved with the match (:func:`.rims.carry_rim_shift`).
     """
 
     fine_vertices: int
@@ -57,6 +58,7 @@ class CorrespondenceQuality:
     seconds: float
     cut_off_repaired: int = 0
     rim_matched: int = 0
+    rim_band_shifted: int = 0
     steps: list = field(default_factory=list, compare=False)
 
     @property
@@ -123,7 +125,7 @@ class CorrespondenceQuality:
             f"pieces, {self.dropped_vertices} vertices dropped (they keep the neutral)",
             f"  excluded source regions: {', '.join(self.excluded) or 'none'}; {self.cut_off_repaired} target vertices "
             f"cut off from their ring moved to its sheet, {self.rim_matched} on the target's own rims matched rim to "
-            f"rim; ok={self.ok}"
+            f"rim and {self.rim_band_shifted} inside them shifted with them; ok={self.ok}"
             + ("" if self.ok else " (" + "; ".join(self.reasons) + ")"),
         ]
         return "\n".join(lines)

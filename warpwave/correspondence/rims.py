@@ -22,7 +22,7 @@ import numpy as np
 from ..mesh import edge_adjacency
 from .contours import _arc, _segments
 
-__all__ = ["RIM_GROUPS", "SIDE_LANDMARKS", "rim_points_on_fine"]
+__all__ = ["RIM_BAND_RINGS", "RIM_GROUPS", "SIDE_LANDMARKS", "band_shift", "carry_rim_shift", "rim_points_on_fine"]
 
 # name: (corner A, corner B, upper arc's landmarks A -> B, lower arc's landmarks A -> B)
 RIM_GROUPS = {
@@ -187,3 +187,70 @@ def rim_points_on_fine(pairs, target_topo, target_x, lm_target, fine_topo, fine_
     if not ids:
         return empty
     return np.concatenate(ids).astype(np.int64), np.concatenate(faces).astype(np.int64), np.vstack(bary)
+
+
+
+# Edge rings inside the target's own rims that follow the rim match's shift (carry_rim_shift). Measured
+# with bench/any_topology.py (results/any-topology-2026-12-24-rim-band-*.json): on identity003 as it is
+# (factor 1), open, a vertex one ring inside the mouth rim by a corner kept its closest fine point, 2.49 mm
+# from its truth's, while its rim neighbours moved to theirs (0.03-0.3 mm): 5, 4 and 3 faces between them
+# flipped at jaw open, jaw open + pucker and surprise (the reference none); with 1 ring none, the vertex
+# 1.27 mm off. 1 and 2 rings gave the same counts; factor 2 and 0.35 cm edges: no flip added either way.
+RIM_BAND_RINGS = 1
+
+
+def band_shift(rim_ids: np.ndarray, shift: np.ndarray, edges: np.ndarray, n: int, rings: int):
+    """The rims' shift interpolated into the band of ``rings`` edge rings inside them.
+
+    rim_ids (R,) target vertices (skin-local) matched rim to rim, shift (R, 3) how far the match moved
+    each one's point; edges (E, 2) the target's edges, n its vertex count. Returns (band (B,) the vertices
+    1..``rings`` edges from a matched rim vertex, field (B, 3)): the shift interpolated harmonically (graph
+    Laplacian, unit weights) between the rim (the given shifts) and ring ``rings + 1`` (zero)::
+
+        rim      o----o----o----o        shift d (matched point - closest point)
+        ring 1     +----+----+           harmonic between d and 0
+        ring 2   .----.----.----.        0 (and beyond: unchanged)
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+    from scipy.sparse.linalg import spsolve
+
+    if rim_ids.size == 0 or rings <= 0:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+    adj = edge_adjacency(edges, n)
+    hops = dijkstra(adj, indices=rim_ids, min_only=True, unweighted=True, limit=rings + 0.5)
+    band = np.flatnonzero((hops >= 0.5) & (hops <= rings + 0.5))
+    if band.size == 0:
+        return band, np.zeros((0, 3))
+    known = np.zeros((n, 3))
+    known[rim_ids] = shift
+    deg = np.asarray(adj.sum(axis=1)).ravel()
+    a_bb = (sp.diags(deg[band]) - adj[band][:, band]).tocsc()
+    rhs = adj[band] @ known                 # ring rings + 1 and beyond contribute zero
+    return band, np.column_stack([spsolve(a_bb, rhs[:, k]) for k in range(3)])
+
+
+def carry_rim_shift(rim_ids, rim_face, rim_bary, face, bary, fine_source, fine_faces, edges, rings: int) -> np.ndarray:
+    """Move the points of the band inside the target's own rims with the rim-to-rim match, in place.
+
+    rim_ids (R,) the matched rim vertices (skin-local) and (rim_face, rim_bary) their matched fine points;
+    face (n,), bary (n, 3) every target vertex's fine point so far (the rims' still the closest ones),
+    updated in place for the band; fine_source (Vn, 3) the fine mesh in source space, fine_faces (Ff, 3);
+    edges (E, 2) the target's. The shift (matched minus closest point, source space) is interpolated
+    into the band (:func:`band_shift`); each band vertex's point plus its shift is put back on the fine
+    mesh by the closest point facing within 60 degrees of its old face (so it stays on its own lip or
+    lid). Returns the band's vertex ids (those moved)."""
+    from .closest import SurfaceQuery, face_normals
+
+    if rim_ids.size == 0 or rings <= 0:
+        return np.zeros(0, dtype=np.int64)
+    on = lambda f, b: np.einsum("nk,nkd->nd", b, fine_source[fine_faces[f]])  # noqa: E731
+    band, field = band_shift(rim_ids, on(rim_face, rim_bary) - on(face[rim_ids], bary[rim_ids]), edges, len(face),
+                             rings)
+    if band.size == 0:
+        return band
+    nf, _, nb, _ = SurfaceQuery(fine_source, fine_faces).closest(
+        on(face[band], bary[band]) + field, face_normals(fine_source, fine_faces)[face[band]], min_cos=0.5)
+    band = band[nf >= 0]
+    face[band], bary[band] = nf[nf >= 0], nb[nf >= 0]
+    return band
