@@ -170,6 +170,22 @@ def test_rim_band_follows_the_rim_match(ict, ict_remesh3):
     real = tf[truth["gt_valid"][tf].all(axis=1)]
     assert _flipped(tv, out, real) <= _flipped(tv, ref, real)
 
+def test_source_point_on_the_fine_face_side(ict_remesh3):
+    """A target vertex's source point is the closest point on the source's surface facing the fine face's
+    way (correspondence/__init__.py, _source_rows): by ICT's mouth corners the lips lie 0.2-0.6 mm apart
+    and the plain closest point could be on the other lip. identity002 as it is (factor 1), open variant,
+    jaw open: worst vertex 6.76x the same-topology result's with the plain closest point, measured 0.91x
+    now, mean 1.20x -> 1.13x; asserted: the issue's 1.5x on both, and no face flipped beyond the
+    reference's."""
+    from bench.any_topology import study
+
+    rows = study(ict_remesh3, identities=(2,), factor=1.0, variants=("open",))
+    jaw = next(r for r in rows if r["pose"] == "jaw_open")
+    print(f"identity002 x1 open jaw open: mean x{jaw['mean_ratio']:.2f}, max x{jaw['max_ratio']:.2f}, "
+          f"flipped {jaw['flipped']} (reference {jaw['flipped_ref']})")
+    assert jaw["mean_ratio"] <= 1.5 and jaw["max_ratio"] <= 1.5, jaw
+    assert jaw["flipped"] <= jaw["flipped_ref"], jaw
+
 # Figures on the other bundled identities (bench/any_topology.py: the same ground truth at 2x, the 12
 # poses of bench/quality.py), measured, open variant: identity001 mean ratio 1.00-1.45 outside the
 # lids, blink 2.61x, worst vertex up to 9.4x (surprise), 1 face flipped more than the reference

@@ -31,7 +31,7 @@ import scipy.sparse as sp
 
 from ..data import LID_CONTOURS, LIP_CONTOURS
 from ..mesh import edge_adjacency, validate_vertices
-from .closest import SurfaceQuery, barycentric, vertex_normals
+from .closest import SurfaceQuery, barycentric, face_normals, vertex_normals
 from .consistency import repair_cut_off
 from .contours import contour_points, rim_points
 from .fit import FitOptions, nicp, similarity
@@ -203,7 +203,7 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     T = bary_rows(tface, tbary, ff, len(x_src), reach_skin, rows=skin_ids, nrows=len(target.vertices))
     on_src_fine = np.einsum("nk,nkd->nd", tbary, x_src[ff[tface]])
     source_map = _source_rows(on_src_fine, tface, tbary, ff, source, src_v, src_f, reach_skin, skin_ids,
-                              len(target.vertices))
+                              len(target.vertices), x_src)
 
     # Target surface over the source's holes (a closed eye or mouth) follows the hole's rim harmonically.
     inner = _inner_rim_vertices(h)
@@ -326,10 +326,21 @@ def _region_weights(source, regions, exclude, edges, stiff):
     return mask, w
 
 
-def _source_rows(points, tface, tbary, ff, source, src_v, src_f, reach, rows, nrows):
-    """(V_t, V_s) barycentric point on the source's original surface per target vertex, times reach."""
+def _source_rows(points, tface, tbary, ff, source, src_v, src_f, reach, rows, nrows, fine_source):
+    """(V_t, V_s) barycentric point on the source's original surface per target vertex, times reach.
+
+    points (n, 3) each target vertex's fine point in source space, on fine face tface (n,) of the fine
+    mesh ``fine_source`` (Vn, 3), ``ff``. Its closest point on the source's surface, unless that one
+    faces against the fine face (the other lip where the source's lips nearly touch: 0.2-0.6 mm apart by
+    ICT's mouth corners): then the closest among the faces within 90 degrees of the fine face's normal.
+    Measured on issue 13's ground truth (bench/RESULTS.md, 2026-12-24): 1-10 target vertices change per
+    target; identity002 as it is, jaw open, worst vertex 6.76x -> 0.91x the same-topology result's."""
     if src_f is not None:
-        face, _, bary, _ = SurfaceQuery(src_v, src_f).closest(points)
+        q = SurfaceQuery(src_v, src_f)
+        face, _, bary, _ = q.closest(points)
+        nf, _, nb, _ = q.closest(points, face_normals(fine_source, ff)[tface], min_cos=0.0)
+        take = (nf >= 0) & (nf != face)
+        face[take], bary[take] = nf[take], nb[take]
         return bary_rows(face, bary, src_f, len(src_v), reach, rows=rows, nrows=nrows)
     # Without the source faces: the fine point's S combination (<= 9 source vertices, rows sum to 1).
     fine_rows = bary_rows(tface, tbary, ff, source.S.shape[0], reach, rows=rows, nrows=nrows)
