@@ -333,8 +333,9 @@ def _source_rows(points, tface, tbary, ff, source, src_v, src_f, reach, rows, nr
     mesh ``fine_source`` (Vn, 3), ``ff``. Its closest point on the source's surface, unless that one
     faces against the fine face (the other lip where the source's lips nearly touch: 0.2-0.6 mm apart by
     ICT's mouth corners): then the closest among the faces within 90 degrees of the fine face's normal.
-    Measured on issue 13's ground truth (bench/RESULTS.md, 2026-12-24): 1-10 target vertices change per
-    target; identity002 as it is, jaw open, worst vertex 6.76x -> 0.91x the same-topology result's."""
+    Measured (bench/RESULTS.md, 2026-12-25): 0-4 target vertices change per re-triangulated ICT identity,
+    283 of the Lee Perry-Smith scan's 8,838; identity002 as it is, jaw open, worst vertex 6.76x -> 0.91x
+    the same-topology result's."""
     if src_f is not None:
         q = SurfaceQuery(src_v, src_f)
         face, _, bary, _ = q.closest(points)

@@ -189,7 +189,6 @@ def rim_points_on_fine(pairs, target_topo, target_x, lm_target, fine_topo, fine_
     return np.concatenate(ids).astype(np.int64), np.concatenate(faces).astype(np.int64), np.vstack(bary)
 
 
-
 # Edge rings inside the target's own rims that follow the rim match's shift (carry_rim_shift). Measured
 # with bench/any_topology.py (results/any-topology-2026-12-24-rim-band-*.json): on identity003 as it is
 # (factor 1), open, a vertex one ring inside the mouth rim by a corner kept its closest fine point, 2.49 mm
