@@ -189,7 +189,8 @@ def main(argv=None) -> int:
     print_table(rows)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"date": time.strftime("%Y-%m-%d"), "levels": a.levels, "fit": dataclasses.asdict(options), "command": command_line("python -m bench.any_topology", argv)}
+    meta = {"date": time.strftime("%Y-%m-%d"), "levels": a.levels, "fit": dataclasses.asdict(options),
+            "command": command_line("python -m bench.any_topology", argv)}
     out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"wrote {out}")
     return 0

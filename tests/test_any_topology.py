@@ -170,6 +170,7 @@ def test_rim_band_follows_the_rim_match(ict, ict_remesh3):
     real = tf[truth["gt_valid"][tf].all(axis=1)]
     assert _flipped(tv, out, real) <= _flipped(tv, ref, real)
 
+
 def test_source_point_on_the_fine_face_side(ict_remesh3):
     """A target vertex's source point is the closest point on the source's surface facing the fine face's
     way (correspondence/__init__.py, _source_rows): by ICT's mouth corners the lips lie 0.2-0.6 mm apart
@@ -185,6 +186,7 @@ def test_source_point_on_the_fine_face_side(ict_remesh3):
           f"flipped {jaw['flipped']} (reference {jaw['flipped_ref']})")
     assert jaw["mean_ratio"] <= 1.5 and jaw["max_ratio"] <= 1.5, jaw
     assert jaw["flipped"] <= jaw["flipped_ref"], jaw
+
 
 # Figures on the other bundled identities (bench/any_topology.py: the same ground truth at 2x, the 12
 # poses of bench/quality.py), measured, open variant: identity001 mean ratio 1.00-1.45 outside the
