@@ -3,7 +3,7 @@ page itself driven in a real headless chromium (Debian's package, installed by .
 playwright, WebGL rendered by SwiftShader.
 
 The browser test checks on screenshots that the faces are drawn, that the frame advances while playing
-(the mouth region changes during a jaw-open ramp), that switching details mode re-plans and changes
+(the mouth region, shot once paused past frame 120 of a jaw-open ramp, differs from frame 10's), that switching details mode re-plans and changes
 the rotated target but not the source, that the error overlay colours the targets, that the page shows
 the fps and the retarget time, and that the page fetched nothing from outside this machine.
 """
@@ -398,36 +398,35 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
                 assert a[box].std() > 10, f"panel {k} is flat"
             _step("faces drawn")
 
-            # 2. the frame advances while playing: the mouth region differs between two screenshots
+            # 2. the frame advances while playing, and the page shows it: paused past frame 120, the mouth
+            # region differs from frame 10's (identical geometry renders identical pixels; from frame 100
+            # several hundred pixels of the upright mouths' boxes change and 80+ of the rolled one's, which
+            # is small and sideways here). The screenshots are taken paused: on CI's slower machine (10
+            # fps, 3-5 s a screenshot, the page drawing frames behind the viewer) shots taken while
+            # playing once ran past the ramp's end (the loop wrapped to frame 3) and once caught a frame
+            # drawn long before the viewer's 101.
             page.get_by_role("button", name="Play").click()
-            # (identical geometry renders identical pixels; at frame 100+ several hundred pixels of the
-            # upright mouths' boxes change and 80+ of the rolled one's, which is small and sideways here.
-            # A software-rendered page may draw a few frames behind the viewer: a few tries.)
-            # Each try waits for a frame in [100, 180) first: at the CI's 10 fps with slow screenshots three
-            # tries once ran past the ramp's end and wrapped to frame 3 (the loop plays on), so the frame
-            # is read just before each screenshot, not after the last one.
-            for _ in range(3):
-                _wait(lambda: 100 <= viewer.stats()["frame"] < RAMP_FRAMES - 60, 40,
-                      "the frame to advance into [100, 180)")
-                shot_at = viewer.stats()
-                b = _shot(page, "playing")
+            _wait(lambda: viewer.stats()["frame"] >= 120, 40, "the frame to advance past 120")
+            assert viewer.stats()["playing"]
+            page.get_by_role("button", name="Pause").click()
+            page.get_by_role("button", name="Play").wait_for(timeout=10_000)
+            _wait(lambda: not viewer.stats()["playing"], 10, "the viewer to pause")
+            after = viewer.stats()
+            assert 120 <= after["frame"] < RAMP_FRAMES - 1, after
+            for _ in range(6):
+                b = _shot(page, "played")
                 moved = [_changed_count(a, b, box) for box in mouth_boxes]
                 if min(moved) >= 40:
                     break
-            after = viewer.stats()
-            assert shot_at["playing"] and after["playing"], after
-            assert 100 <= shot_at["frame"] < RAMP_FRAMES - 60, shot_at
+                time.sleep(0.5)
             for k, n in enumerate(moved):
                 assert n >= 40, f"panel {k}: the mouth did not move while playing ({n} pixels of its box " \
-                    f"changed, shot from frame {shot_at['frame']})"
+                    f"changed, paused at frame {after['frame']})"
             _step("frame advanced")
 
             # 3. switching details mode (paused, mouth open) changes the rolled target, not the source
-            page.get_by_role("button", name="Pause").click()
-            page.get_by_role("button", name="Play").wait_for(timeout=10_000)
-            # the page shows Play before the server has the click on a loaded machine; a frame typed while
-            # it still plays is overtaken by the next one (a CI flake on 2 busy cores)
-            _wait(lambda: not viewer.stats()["playing"], 10, "the viewer to pause")
+            # (paused since step 2: the page shows Play before the server has the click on a loaded
+            # machine, and a frame typed while it still plays is overtaken by the next one)
             _type_number(page, 0, RAMP_FRAMES - 24, lambda: viewer.stats()["time"] == RAMP_FRAMES - 24)
             drawn_before = viewer.stats()["frames_drawn"]
             time.sleep(0.5)
