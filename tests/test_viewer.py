@@ -313,6 +313,21 @@ def _wait(cond, timeout=30.0, what="condition"):
     raise AssertionError(f"timed out waiting for {what}")
 
 
+def _settled_shot(page, name: str, boxes, timeout=40.0) -> np.ndarray:
+    """A screenshot once the page has caught up: two shots half a second apart that agree on every box.
+    A software-rendered page draws the frames it was sent seconds after they were sent (measured up to
+    5 s behind on CI's 2 cores), so a shot taken at once can show a frame played long before."""
+    end = time.monotonic() + timeout
+    last = _shot(page, name)
+    while time.monotonic() < end:
+        time.sleep(0.5)
+        now = _shot(page, name)
+        if all(_changed_count(last, now, box, threshold=8) == 0 for box in boxes):
+            return now
+        last = now
+    raise AssertionError(f"the page did not settle for the {name!r} screenshot in {timeout:.0f} s")
+
+
 def _changed_count(a, b, box, threshold=24) -> int:
     """Pixels of ``box`` whose colour changed by more than ``threshold`` (of 255)."""
     return int((np.abs(a[box] - b[box]).max(axis=2) > threshold).sum())
@@ -393,6 +408,11 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
                 if min(drawn(a)) > 0.3:
                     break
                 time.sleep(0.5)
+            # the page played from its start (speed 1) before the pause: the baseline is frame 10 once
+            # the page has drawn it, not a frame it was still behind on (the likely cause of a CI
+            # failure: all three mouths' boxes differed by only 7-22 pixels from the paused frame 122-127
+            # below, which the page shows within 4 s in runs that pass)
+            a = _settled_shot(page, "drawn", face_boxes)
             for k, box in enumerate(face_boxes):
                 assert drawn(a)[k] > 0.3, f"panel {k} looks blank ({drawn(a)[k]:.0%} of its box drawn)"
                 assert a[box].std() > 10, f"panel {k} is flat"
@@ -401,10 +421,9 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
             # 2. the frame advances while playing, and the page shows it: paused past frame 120, the mouth
             # region differs from frame 10's (identical geometry renders identical pixels; from frame 100
             # several hundred pixels of the upright mouths' boxes change and 80+ of the rolled one's, which
-            # is small and sideways here). The screenshots are taken paused: on CI's slower machine (10
-            # fps, 3-5 s a screenshot, the page drawing frames behind the viewer) shots taken while
-            # playing once ran past the ramp's end (the loop wrapped to frame 3) and once caught a frame
-            # drawn long before the viewer's 101.
+            # is small and sideways here). Both screenshots are taken paused, once the page has caught up:
+            # on CI's slower machine (10 fps, 3-5 s a screenshot, the page seconds behind the viewer)
+            # shots taken while playing ran past the ramp's end (the loop wrapped to frame 3).
             page.get_by_role("button", name="Play").click()
             _wait(lambda: viewer.stats()["frame"] >= 120, 40, "the frame to advance past 120")
             assert viewer.stats()["playing"]
@@ -413,12 +432,8 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
             _wait(lambda: not viewer.stats()["playing"], 10, "the viewer to pause")
             after = viewer.stats()
             assert 120 <= after["frame"] < RAMP_FRAMES - 1, after
-            for _ in range(6):
-                b = _shot(page, "played")
-                moved = [_changed_count(a, b, box) for box in mouth_boxes]
-                if min(moved) >= 40:
-                    break
-                time.sleep(0.5)
+            b = _settled_shot(page, "played", face_boxes)
+            moved = [_changed_count(a, b, box) for box in mouth_boxes]
             for k, n in enumerate(moved):
                 assert n >= 40, f"panel {k}: the mouth did not move while playing ({n} pixels of its box " \
                     f"changed, paused at frame {after['frame']})"
@@ -429,19 +444,15 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
             # machine, and a frame typed while it still plays is overtaken by the next one)
             _type_number(page, 0, RAMP_FRAMES - 24, lambda: viewer.stats()["time"] == RAMP_FRAMES - 24)
             drawn_before = viewer.stats()["frames_drawn"]
-            time.sleep(0.5)
-            c = _shot(page, "global")
+            c = _settled_shot(page, "global", face_boxes)
             _select(page, "global", "local")
             _wait(lambda: viewer.stats()["options"].details == "local" and not viewer.stats()["planning"], 30,
                   "the local-details plan")
             _wait(lambda: viewer.stats()["frames_drawn"] > drawn_before, 10, "a redraw with the new plan")
             # (a few millimetres at the lips, 1-3 pixels here: dozens of pixels change around the rolled
             # mouth; the source is drawn from the same geometry, so its pixels stay as they were)
-            for _ in range(3):
-                d = _shot(page, "local")
-                moved = _changed_count(c, d, mouth_boxes[2], threshold=8)
-                if moved >= 40:
-                    break
+            d = _settled_shot(page, "local", face_boxes)
+            moved = _changed_count(c, d, mouth_boxes[2], threshold=8)
             still = _changed_count(c, d, face_boxes[0], threshold=8)
             assert moved >= 40, f"the rolled target did not change with details mode ({moved} pixels)"
             assert still <= 5, f"the source changed with the target's options ({still} pixels)"
@@ -454,10 +465,7 @@ def test_viewer_in_a_real_browser(ict, ict_remesh3, jaw_ramp, demo_targets, roll
 
             _select(page, "off", "delta transfer")
             _wait(lambda: viewer.stats()["max_error"][1] is not None, 10, "the error overlay")
-            for _ in range(3):
-                e = _shot(page, "error")
-                if saturated(e, face_boxes[2]) > saturated(d, face_boxes[2]) + 0.05:
-                    break
+            e = _settled_shot(page, "error", face_boxes)
             assert saturated(e, face_boxes[2]) > saturated(d, face_boxes[2]) + 0.05
             assert abs(saturated(e, face_boxes[0]) - saturated(d, face_boxes[0])) < 0.01
             _step("error overlay")
