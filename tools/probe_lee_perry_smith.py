@@ -23,6 +23,7 @@ sys.path.insert(0, str(ROOT))
 def main() -> int:
     from scipy.spatial import cKDTree
 
+    from bench.any_topology import flipped
     from bench.quality import pose_frames
     from warpwave import remesh
     from warpwave.contacts import contour_gap, face_holes
@@ -34,9 +35,7 @@ def main() -> int:
     tv, tf, lm = lee_perry_smith()
     rt = remesh(v, f.astype(np.int64), levels=3).retargeter(tv, tf, lm, details="local")
     out = rt.retarget(frames)
-    a, b, c = (tf[:, k] for k in range(3))
-    n0 = np.cross(tv[b] - tv[a], tv[c] - tv[a])
-    flips = (np.einsum("fd,pfd->pf", n0, np.cross(out[:, b] - out[:, a], out[:, c] - out[:, a])) < 0).sum(axis=1)
+    flips = flipped(tv, out, tf)
     tree = cKDTree(rt.target.neutral)
     gaps = {}
     for hole, (sa, sb) in face_holes(v, f, ring=2).items():

@@ -31,7 +31,7 @@ import scipy.sparse as sp
 
 from ..data import LID_CONTOURS, LIP_CONTOURS
 from ..mesh import edge_adjacency, validate_vertices
-from .closest import SurfaceQuery, barycentric, face_normals, vertex_normals
+from .closest import SurfaceQuery, barycentric, vertex_normals
 from .consistency import repair_cut_off
 from .contours import contour_points, rim_points
 from .fit import FitOptions, nicp, similarity
@@ -183,13 +183,13 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     ids, rface, rbary = rim_points_on_fine(pairs, target.topology, p_skin, lm_t, h.topology(h.levels), x_src,
                                            lm_rows @ x_src, ff)
     # The band inside those rims follows the rims' shift from their closest points (rims.py, carry_rim_shift).
-    band = carry_rim_shift(ids, rface, rbary, tface, tbary, x_src, ff, np.asarray(target.topology.edges),
+    band = carry_rim_shift(ids, rface, rbary, tface, tbary, fine_q, np.asarray(target.topology.edges),
                            rim_band_rings)
-    tdist[band] = np.linalg.norm(np.einsum("nk,nkd->nd", tbary[band], vertices_out[ff[tface[band]]]) - p_skin[band],
-                                 axis=1)
     info["rim_band_shifted"] = int(band.size)
     tface[ids], tbary[ids] = rface, rbary
-    tdist[ids] = np.linalg.norm(np.einsum("nk,nkd->nd", rbary, vertices_out[ff[rface]]) - p_skin[ids], axis=1)
+    moved = np.concatenate([band, ids])
+    tdist[moved] = np.linalg.norm(np.einsum("nk,nkd->nd", tbary[moved], vertices_out[ff[tface[moved]]])
+                                  - p_skin[moved], axis=1)
     info["rim_matched"] = int(ids.size)
     rim_ids = ids
     d0, width = blend_start * target.diagonal, blend_width * target.diagonal
@@ -203,7 +203,7 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     T = bary_rows(tface, tbary, ff, len(x_src), reach_skin, rows=skin_ids, nrows=len(target.vertices))
     on_src_fine = np.einsum("nk,nkd->nd", tbary, x_src[ff[tface]])
     source_map = _source_rows(on_src_fine, tface, tbary, ff, source, src_v, src_f, reach_skin, skin_ids,
-                              len(target.vertices), x_src)
+                              len(target.vertices), fine_q.normals)
 
     # Target surface over the source's holes (a closed eye or mouth) follows the hole's rim harmonically.
     inner = _inner_rim_vertices(h)
@@ -326,11 +326,11 @@ def _region_weights(source, regions, exclude, edges, stiff):
     return mask, w
 
 
-def _source_rows(points, tface, tbary, ff, source, src_v, src_f, reach, rows, nrows, fine_source):
+def _source_rows(points, tface, tbary, ff, source, src_v, src_f, reach, rows, nrows, fine_normals):
     """(V_t, V_s) barycentric point on the source's original surface per target vertex, times reach.
 
     points (n, 3) each target vertex's fine point in source space, on fine face tface (n,) of the fine
-    mesh ``fine_source`` (Vn, 3), ``ff``. Its closest point on the source's surface, unless that one
+    mesh ``ff``, whose unit face normals in source space are ``fine_normals`` (Ff, 3). Its closest point on the source's surface, unless that one
     faces against the fine face (the other lip where the source's lips nearly touch: 0.2-0.6 mm apart by
     ICT's mouth corners): then the closest among the faces within 90 degrees of the fine face's normal.
     Measured (bench/RESULTS.md, 2026-12-25): 0-4 target vertices change per re-triangulated ICT identity,
@@ -339,7 +339,7 @@ def _source_rows(points, tface, tbary, ff, source, src_v, src_f, reach, rows, nr
     if src_f is not None:
         q = SurfaceQuery(src_v, src_f)
         face, _, bary, _ = q.closest(points)
-        nf, _, nb, _ = q.closest(points, face_normals(fine_source, ff)[tface], min_cos=0.0)
+        nf, _, nb, _ = q.closest(points, fine_normals[tface], min_cos=0.0)
         take = (nf >= 0) & (nf != face)
         face[take], bary[take] = nf[take], nb[take]
         return bary_rows(face, bary, src_f, len(src_v), reach, rows=rows, nrows=nrows)

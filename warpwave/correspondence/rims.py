@@ -229,27 +229,24 @@ def band_shift(rim_ids: np.ndarray, shift: np.ndarray, edges: np.ndarray, n: int
     return band, np.column_stack([spsolve(a_bb, rhs[:, k]) for k in range(3)])
 
 
-def carry_rim_shift(rim_ids, rim_face, rim_bary, face, bary, fine_source, fine_faces, edges, rings: int) -> np.ndarray:
+def carry_rim_shift(rim_ids, rim_face, rim_bary, face, bary, fine_query, edges, rings: int) -> np.ndarray:
     """Move the points of the band inside the target's own rims with the rim-to-rim match, in place.
 
     rim_ids (R,) the matched rim vertices (skin-local) and (rim_face, rim_bary) their matched fine points;
     face (n,), bary (n, 3) every target vertex's fine point so far (the rims' still the closest ones),
-    updated in place for the band; fine_source (Vn, 3) the fine mesh in source space, fine_faces (Ff, 3);
-    edges (E, 2) the target's. The shift (matched minus closest point, source space) is interpolated
+    updated in place for the band; fine_query: the :class:`~.closest.SurfaceQuery` of the fine mesh in
+    source space; edges (E, 2) the target's. The shift (matched minus closest point, source space) is interpolated
     into the band (:func:`band_shift`); each band vertex's point plus its shift is put back on the fine
     mesh by the closest point facing within 60 degrees of its old face (so it stays on its own lip or
     lid). Returns the band's vertex ids (those moved)."""
-    from .closest import SurfaceQuery, face_normals
-
     if rim_ids.size == 0 or rings <= 0:
         return np.zeros(0, dtype=np.int64)
-    on = lambda f, b: np.einsum("nk,nkd->nd", b, fine_source[fine_faces[f]])  # noqa: E731
+    on = lambda f, b: np.einsum("nk,nkd->nd", b, fine_query.v[fine_query.f[f]])  # noqa: E731
     band, field = band_shift(rim_ids, on(rim_face, rim_bary) - on(face[rim_ids], bary[rim_ids]), edges, len(face),
                              rings)
     if band.size == 0:
         return band
-    nf, _, nb, _ = SurfaceQuery(fine_source, fine_faces).closest(
-        on(face[band], bary[band]) + field, face_normals(fine_source, fine_faces)[face[band]], min_cos=0.5)
+    nf, _, nb, _ = fine_query.closest(on(face[band], bary[band]) + field, fine_query.normals[face[band]], min_cos=0.5)
     band = band[nf >= 0]
     face[band], bary[band] = nf[nf >= 0], nb[nf >= 0]
     return band
