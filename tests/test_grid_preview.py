@@ -97,6 +97,57 @@ def test_host_frames_zero_copy(tables, device, monkeypatch):  # noqa: F811
         assert all(np.array_equal(a, b) for a, b in zip(runs, first))
 
 
+def test_result_leases_lend_and_take_back():
+    """The pool of lent preview results (its logic, on plain host buffers): at most ``limit`` out; a
+    buffer comes back only when the last view of its result is freed, and is then lent again."""
+    import gc
+
+    from warpwave.warp_bridge.graphs import ResultLeases
+
+    pool = ResultLeases(5, 2, pinned=False)
+    a, b = pool.take(), pool.take()
+    assert pool.take() is None and pool.out() == 2
+    assert a[1].shape == (5, 3) and a[1].dtype == np.float32 and a[1].flags.writeable
+    assert a[1].ctypes.data == a[0].ptr and a[1].ctypes.data != b[1].ctypes.data
+    ptr, view = a[0].ptr, a[1][2:]
+    del a
+    gc.collect()
+    assert pool.out() == 2 and pool.take() is None          # a view of the result still holds it
+    del view
+    gc.collect()
+    assert pool.out() == 1
+    c = pool.take()
+    assert c is not None and c[0].ptr == ptr and pool.out() == 2
+
+
+def test_preview_lends_new_results(tables, device, monkeypatch):  # noqa: F811
+    """A new preview result that is a lent buffer (``PreviewGraphs.LEASE_MIN_BYTES`` 0 here: every size;
+    CUDA, the grid form) equals the copied one bit for bit, keeps its values while later previews run,
+    and once ``LEASES`` results are held the next ones are copies again; on cpu nothing is lent."""
+    from warpwave.warp_bridge.graphs import PreviewGraphs
+
+    N, A, s = tables
+    S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(37), True, frames=4)
+    p = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k)
+    p.preview_form = "grid"
+    monkeypatch.setattr(PreviewGraphs, "LEASE_MIN_BYTES", None)
+    ref = [p.preview(S[f]) for f in range(4)]
+    monkeypatch.setattr(PreviewGraphs, "LEASE_MIN_BYTES", 0)
+    monkeypatch.setattr(PreviewGraphs, "LEASES", 3)
+    p.preview_form = "grid"                          # a new preview state: its pool of LEASES buffers
+    held = [p.preview(S[f % 4]) for f in range(5)]
+    lent = 3 if p.device.is_cuda else 0
+    assert p._preview._leases.out() == lent
+    for f, r in enumerate(held):                     # each keeps its own frame's values
+        assert np.array_equal(r, ref[f % 4]), f
+    assert len({r.ctypes.data for r in held}) == 5
+    del held, r                                  # r: the loop variable holds the last one
+    assert p._preview._leases.out() == 0
+    for f in (2, 1, 2):                              # dropped at once: one buffer back and forth
+        assert np.array_equal(p.preview(S[f]), ref[f])
+    assert p._preview._leases._made == lent
+
+
 def test_preview_into_out(tables, device):  # noqa: F811
     """``preview(frame, out=...)``: a NumPy out, a pinned host frame into a pinned out (CUDA: no host copy,
     a graph per buffer pair; more pairs than PINNED_GRAPHS, a pair reused with new contents, the same

@@ -11,7 +11,9 @@ For each plan exported by ``python -m bench.fused --export DIR`` (bench.fused.Pl
   staging copies one after the other) and on, at 8 and, where the host has the cores, 16 copy threads
   (``NumpyCuda.copy_threads``); every round runs each variant once (the order rotated), medians;
 - the preview, host in / host out, per form (``--forms``): the graph's own copies or the pinned buffers
-  read and written by the kernel in place (``PreviewGraphs.zero_copy``); median of blocks of calls,
+  read and written by the kernel in place (``PreviewGraphs.zero_copy``), a new result copied out of the
+  pinned result buffer or a lent pinned buffer the kernel wrote (``PreviewGraphs.LEASE_MIN_BYTES``:
+  None, as shipped, 0); median of blocks of calls,
   rounds interleaved; device in / device out, copy in, graph, copy out against the grid form's one launch
   relaunched with the frame's addresses (``PreviewGraphs.device_direct``), rounds interleaved, and the
   relaunched form again after bursts of registered NumPy, staged NumPy ``out=``, 16 registered frames,
@@ -162,7 +164,10 @@ def preview(wp, PreviewGraphs, p, plan, calls: int, block: int, dev) -> list[dic
     each against the first bit for bit on two frames in turn. A variant's graph is captured when it
     first runs, so each variant gets its own preview state (the form set again)."""
     one, two = plan.frames(2, start=7)
-    variants = {"graph copies": dict(zero_copy=False), "as shipped (zero copy where the form allows)": {}}
+    variants = {"graph copies": dict(zero_copy=False),
+                "zero copy, new results copied": dict(LEASE_MIN_BYTES=None),
+                "as shipped (zero copy where the form allows, results lent from LEASE_MIN_BYTES)": {},
+                "zero copy, every new result lent": dict(LEASE_MIN_BYTES=0)}
     states = {}
     for name, kw in variants.items():
         with attrs(PreviewGraphs, kw):
@@ -242,7 +247,7 @@ def direct_after_host(PreviewGraphs, p, plan, host, frames, ref, block: int, syn
     pinned-graph and pinned-direct bursts found nothing on 2026-12-24; the staged and 16-frame ones came
     after). Blocks of device previews after bursts of each kind, each block against the first. ``host``:
     the two frames of ``frames`` on the host."""
-    host = host.astype(np.float32)
+    host = np.stack(host).astype(np.float32)
     outs = np.empty_like(host)
     was = p.register_host
     p.register_host = True

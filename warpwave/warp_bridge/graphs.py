@@ -16,12 +16,59 @@ two host copies of a frame (caller -> pinned, pinned -> result) stay on the call
 a pool's threads they measured twice as slow at production scale (waking the threads costs more than
 the copy of 1 MB). A pinned frame into a pinned result (:meth:`PreviewGraphs.run_pinned`) has neither,
 nor has a registered NumPy frame into a registered NumPy result (:meth:`PreviewGraphs.run_direct`: the
-grid form's one launch, relaunched with the two addresses, no graph).
+grid form's one launch, relaunched with the two addresses, no graph). A new result of a large host frame
+(no ``out=``) is no copy either: the kernel writes a pinned buffer of a small pool that is lent to the
+caller as the returned array and comes back when the caller frees it (:class:`ResultLeases`).
 """
 from __future__ import annotations
 
+import collections
+import weakref
+
 import numpy as np
 import warp as wp
+
+
+class _Lease:
+    """One pinned result buffer lent to the caller as a NumPy array: ``np.asarray(lease)`` is a (v, 3)
+    float32 array over the buffer, whose base is this object, so every view of the result keeps it
+    alive; when the last one is freed, the buffer goes back to its pool (:class:`ResultLeases`)."""
+
+    def __init__(self, buf: wp.array, view: np.ndarray):
+        self.__array_interface__ = view.__array_interface__
+        self.buf = buf
+
+
+class ResultLeases:
+    """Pinned (1, v) vec3 result buffers for new preview results (CUDA, the kernel writes a result into
+    pinned memory itself: :meth:`PreviewGraphs.zero_copy_here`), so a new result needs no copy out of
+    one fixed pinned buffer. A buffer is lent as the returned array and comes back to the pool when the
+    caller frees every view of it; at most ``limit`` exist, so a caller that keeps its results (a list
+    of previews) gets the copy path once all are out, not ever more page-locked memory.
+    :meth:`take` returns None then. ``pinned`` False: plain host buffers (the pool's logic alone, on a
+    machine without CUDA)."""
+
+    def __init__(self, v: int, limit: int, pinned: bool = True):
+        self.v, self.limit, self.pinned = v, limit, pinned
+        self._free = collections.deque()     # append / pop are atomic: a finalizer may run on any thread
+        self._made = 0
+
+    def take(self) -> tuple[wp.array, np.ndarray] | None:
+        """(pinned buffer, the caller's (v, 3) array over it), or None where ``limit`` are out."""
+        try:
+            buf = self._free.pop()
+        except IndexError:
+            if self._made >= self.limit:
+                return None
+            buf = wp.empty((1, self.v), dtype=wp.vec3, device="cpu", pinned=self.pinned)
+            self._made += 1
+        lease = _Lease(buf, buf.numpy()[0])
+        weakref.finalize(lease, self._free.append, buf)
+        return buf, np.asarray(lease)
+
+    def out(self) -> int:
+        """Buffers lent now (made and not back)."""
+        return self._made - len(self._free)
 
 
 class PreviewGraphs:
@@ -44,10 +91,19 @@ class PreviewGraphs:
     # Graphs kept for pinned frame / pinned result pairs (:meth:`run_pinned`); the least recently used
     # pair's graph goes first.
     PINNED_GRAPHS = 4
+    # A new result of a host frame (no ``out=``) at least this large (bytes) is a pinned buffer the kernel
+    # wrote itself, lent to the caller (:class:`ResultLeases`), instead of a copy of the one pinned result
+    # buffer: at production scale (81,534 vertices, 955 KB) that copy is one of the two host copies that
+    # make most of the NumPy preview's time. Below it the copy is cheaper than the lease's bookkeeping
+    # and the relaunch. None: never.
+    LEASE_MIN_BYTES = 256 << 10
+    # Pinned result buffers lent at once at most, per pipeline (then new results are copies again).
+    LEASES = 8
 
     def __init__(self, device, v: int, enqueue, direct_host: bool = False):
         self.device, self.v, self.enqueue, self.direct_host = device, v, enqueue, direct_host
         self._cache = {}
+        self._leases = ResultLeases(v, self.LEASES, pinned=device.is_cuda)
 
     def zero_copy_here(self) -> bool:
         """Whether host frames go to the launches in pinned memory itself: ``direct_host``,
@@ -58,9 +114,16 @@ class PreviewGraphs:
 
     def run_host(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """One checked (v, 3) real host frame -> ``out`` (a checked (v, 3) float32 array) or a new (v, 3)
-        float32 array, the caller's to keep (a new one every call); waits for the result."""
+        float32 array, the caller's to keep (a new one every call; at :attr:`LEASE_MIN_BYTES` and over,
+        on CUDA in the grid form, a lent pinned buffer the kernel wrote: :class:`ResultLeases`); waits
+        for the result."""
         p = self._cache.get("host") or self.host()
         np.copyto(p["h_in"], x, casting="unsafe")
+        if out is None and self._lend_results():
+            lent = self._leases.take()
+            if lent is not None:
+                self._run_lent(p, lent[0])
+                return lent[1]
         if self.device.is_cpu:
             for cmd in p["cmds"]:
                 cmd.launch()
@@ -72,6 +135,22 @@ class PreviewGraphs:
             return p["h_out"].copy()
         np.copyto(out, p["h_out"])
         return out
+
+    def _lend_results(self) -> bool:
+        """Whether a new host result is a lent pinned buffer (:attr:`LEASE_MIN_BYTES`)."""
+        least = self.LEASE_MIN_BYTES
+        return least is not None and self.v * 12 >= least and self.zero_copy_here()
+
+    def _run_lent(self, p: dict, buf: wp.array) -> None:
+        """The host frame in ``p``'s pinned input -> the pool's pinned buffer ``buf``: one graph per pool
+        buffer (at most :attr:`LEASES`, captured on the buffer's first use), kernel reading and writing
+        the pinned memory in place. Waits for the result."""
+        graphs = self._cache.setdefault("lent", {})
+        entry = graphs.get(buf.ptr)
+        if entry is None:
+            entry = graphs[buf.ptr] = self._pinned_graph(p["h_in_wp"], buf)
+        wp.capture_launch(entry["graph"], entry["stream"])
+        wp.synchronize_stream(entry["stream"])
 
     def run_pinned(self, src: wp.array, dst: wp.array) -> wp.array:
         """(CUDA) A pinned host frame ``src`` -> the pinned host result ``dst``, both (1, v) vec3 warp cpu
