@@ -94,8 +94,10 @@ class PreviewGraphs:
     # A new result of a host frame (no ``out=``) at least this large (bytes) is a pinned buffer the kernel
     # wrote itself, lent to the caller (:class:`ResultLeases`), instead of a copy of the one pinned result
     # buffer: at production scale (81,534 vertices, 955 KB) that copy is one of the two host copies that
-    # make most of the NumPy preview's time. Below it the copy is cheaper than the lease's bookkeeping
-    # and the relaunch. None: never.
+    # make most of the NumPy preview's time. Measured on an H200 (bench/RESULTS.md, 2026-12-25): 271 us
+    # lent against 356 us copied at 955 KB, but 60.6 against 55.8 us at paper scale (61 KB), where the
+    # copy is cheaper than the lease's wrapper and finalizer; the crossover lies between the two sizes
+    # and was not measured. None: never.
     LEASE_MIN_BYTES = 256 << 10
     # Pinned result buffers lent at once at most, per pipeline (then new results are copies again).
     LEASES = 8
