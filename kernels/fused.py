@@ -172,7 +172,8 @@ return s;
 
 # The same gather over one array of (index, weight bits) pairs (``pe_iw``, ``ue_iw``: entry e at 2e,
 # 2e + 1), so an entry is one 64-bit load instead of two 32-bit ones: at 2 x 512 the kernel's largest
-# stall is these loads from L2 (Nsight Compute, 2026-12-24). Not yet timed on a card.
+# stall is these loads from L2 (Nsight Compute, 2026-12-24). Measured on an H200 (2026-12-24, paper scale,
+# 100k frames, 2 x 512, alternating): 23.73-23.75 ms against 24.28-24.30 ms for the two arrays.
 _TILE_GATHER_PACKED = """
 #if defined(__CUDA_ARCH__)
 typedef int2 entry_t;
