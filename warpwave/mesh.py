@@ -254,6 +254,12 @@ class MeshTopology:
         return int(self.edges.shape[0])
 
     @cached_property
+    def adjacency(self):
+        """(V, V) CSR float64 vertex adjacency of the edges (:func:`edge_adjacency`), built once per
+        topology: the correspondence walks it in several places."""
+        return edge_adjacency(self.edges, self.num_vertices)
+
+    @cached_property
     def valence(self) -> np.ndarray:
         """(V,) int32 number of neighbours of each vertex."""
         return np.diff(self.ring_ptr).astype(np.int32)

@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..data import LID_CONTOURS, LIP_CONTOURS
-from ..mesh import edge_adjacency, validate_vertices
+from ..mesh import validate_vertices
 from .closest import SurfaceQuery, barycentric, vertex_normals
 from .consistency import repair_cut_off
 from .contours import contour_points, rim_points
@@ -183,8 +183,7 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     ids, rface, rbary = rim_points_on_fine(pairs, target.topology, p_skin, lm_t, h.topology(h.levels), x_src,
                                            lm_rows @ x_src, ff)
     # The band inside those rims follows the rims' shift from their closest points (rims.py, carry_rim_shift).
-    band = carry_rim_shift(ids, rface, rbary, tface, tbary, fine_q, np.asarray(target.topology.edges),
-                           rim_band_rings)
+    band = carry_rim_shift(ids, rface, rbary, tface, tbary, fine_q, target.topology.adjacency, rim_band_rings)
     info["rim_band_shifted"] = int(band.size)
     tface[ids], tbary[ids] = rface, rbary
     moved = np.concatenate([band, ids])
@@ -249,7 +248,7 @@ def _near_inner_holes(topo, rings: int) -> np.ndarray:
     if not topo.inner_loops:
         return np.zeros(n, dtype=bool)
     inner = np.concatenate(topo.inner_loops)
-    hops = dijkstra(edge_adjacency(topo.edges, n), indices=inner, min_only=True, unweighted=True, limit=rings + 0.5)
+    hops = dijkstra(topo.adjacency, indices=inner, min_only=True, unweighted=True, limit=rings + 0.5)
     return np.isfinite(hops)
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mesh import edge_adjacency
 from .contours import _arc, _segments
 
 __all__ = ["RIM_BAND_RINGS", "RIM_GROUPS", "SIDE_LANDMARKS", "band_shift", "carry_rim_shift", "rim_points_on_fine"]
@@ -150,8 +149,7 @@ def rim_points_on_fine(pairs, target_topo, target_x, lm_target, fine_topo, fine_
     t_loops, f_loops = target_topo.inner_loops, fine_topo.inner_loops
     if not t_loops or not f_loops:
         return empty
-    t_nb = edge_adjacency(target_topo.edges, len(target_x))
-    f_nb = edge_adjacency(fine_topo.edges, len(fine_x))
+    t_nb, f_nb = target_topo.adjacency, fine_topo.adjacency
     ids, faces, bary = [], [], []
     for group, (ca, cb, up, lo) in RIM_GROUPS.items():
         rows, side_rows = pairs.rows((ca, cb)), _side_rows(pairs, group, up, lo)
@@ -198,11 +196,11 @@ def rim_points_on_fine(pairs, target_topo, target_x, lm_target, fine_topo, fine_
 RIM_BAND_RINGS = 1
 
 
-def band_shift(rim_ids: np.ndarray, shift: np.ndarray, edges: np.ndarray, n: int, rings: int):
+def band_shift(rim_ids: np.ndarray, shift: np.ndarray, adjacency, rings: int):
     """The rims' shift interpolated into the band of ``rings`` edge rings inside them.
 
     rim_ids (R,) target vertices (skin-local) matched rim to rim, shift (R, 3) how far the match moved
-    each one's point; edges (E, 2) the target's edges, n its vertex count. Returns (band (B,) the vertices
+    each one's point; adjacency (n, n) the target's vertex adjacency (``Topology.adjacency``). Returns (band (B,) the vertices
     1..``rings`` edges from a matched rim vertex, field (B, 3)): the shift interpolated harmonically (graph
     Laplacian, unit weights) between the rim (the given shifts) and ring ``rings + 1`` (zero)::
 
@@ -216,7 +214,7 @@ def band_shift(rim_ids: np.ndarray, shift: np.ndarray, edges: np.ndarray, n: int
 
     if rim_ids.size == 0 or rings <= 0:
         return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
-    adj = edge_adjacency(edges, n)
+    adj, n = adjacency, adjacency.shape[0]
     hops = dijkstra(adj, indices=rim_ids, min_only=True, unweighted=True, limit=rings + 0.5)
     band = np.flatnonzero((hops >= 0.5) & (hops <= rings + 0.5))
     if band.size == 0:
@@ -229,21 +227,20 @@ def band_shift(rim_ids: np.ndarray, shift: np.ndarray, edges: np.ndarray, n: int
     return band, np.column_stack([spsolve(a_bb, rhs[:, k]) for k in range(3)])
 
 
-def carry_rim_shift(rim_ids, rim_face, rim_bary, face, bary, fine_query, edges, rings: int) -> np.ndarray:
+def carry_rim_shift(rim_ids, rim_face, rim_bary, face, bary, fine_query, adjacency, rings: int) -> np.ndarray:
     """Move the points of the band inside the target's own rims with the rim-to-rim match, in place.
 
     rim_ids (R,) the matched rim vertices (skin-local) and (rim_face, rim_bary) their matched fine points;
     face (n,), bary (n, 3) every target vertex's fine point so far (the rims' still the closest ones),
     updated in place for the band; fine_query: the :class:`~.closest.SurfaceQuery` of the fine mesh in
-    source space; edges (E, 2) the target's. The shift (matched minus closest point, source space) is interpolated
+    source space; adjacency (n, n) the target's vertex adjacency. The shift (matched minus closest point, source space) is interpolated
     into the band (:func:`band_shift`); each band vertex's point plus its shift is put back on the fine
     mesh by the closest point facing within 60 degrees of its old face (so it stays on its own lip or
     lid). Returns the band's vertex ids (those moved)."""
     if rim_ids.size == 0 or rings <= 0:
         return np.zeros(0, dtype=np.int64)
     on = lambda f, b: np.einsum("nk,nkd->nd", b, fine_query.v[fine_query.f[f]])  # noqa: E731
-    band, field = band_shift(rim_ids, on(rim_face, rim_bary) - on(face[rim_ids], bary[rim_ids]), edges, len(face),
-                             rings)
+    band, field = band_shift(rim_ids, on(rim_face, rim_bary) - on(face[rim_ids], bary[rim_ids]), adjacency, rings)
     if band.size == 0:
         return band
     nf, _, nb, _ = fine_query.closest(on(face[band], bary[band]) + field, fine_query.normals[face[band]], min_cos=0.5)
