@@ -200,9 +200,10 @@ def band_shift(rim_ids: np.ndarray, shift: np.ndarray, adjacency, rings: int):
     """The rims' shift interpolated into the band of ``rings`` edge rings inside them.
 
     rim_ids (R,) target vertices (skin-local) matched rim to rim, shift (R, 3) how far the match moved
-    each one's point; adjacency (n, n) the target's vertex adjacency (``Topology.adjacency``). Returns (band (B,) the vertices
-    1..``rings`` edges from a matched rim vertex, field (B, 3)): the shift interpolated harmonically (graph
-    Laplacian, unit weights) between the rim (the given shifts) and ring ``rings + 1`` (zero)::
+    each one's point; adjacency (n, n) CSR the target's vertex adjacency (``MeshTopology.adjacency``).
+    Returns (band (B,) the vertices 1..``rings`` edges from a matched rim vertex, field (B, 3)): the shift
+    interpolated harmonically (graph Laplacian, unit weights) between the rim (the given shifts) and ring
+    ``rings + 1`` (zero)::
 
         rim      o----o----o----o        shift d (matched point - closest point)
         ring 1     +----+----+           harmonic between d and 0
@@ -233,10 +234,10 @@ def carry_rim_shift(rim_ids, rim_face, rim_bary, face, bary, fine_query, adjacen
     rim_ids (R,) the matched rim vertices (skin-local) and (rim_face, rim_bary) their matched fine points;
     face (n,), bary (n, 3) every target vertex's fine point so far (the rims' still the closest ones),
     updated in place for the band; fine_query: the :class:`~.closest.SurfaceQuery` of the fine mesh in
-    source space; adjacency (n, n) the target's vertex adjacency. The shift (matched minus closest point, source space) is interpolated
-    into the band (:func:`band_shift`); each band vertex's point plus its shift is put back on the fine
-    mesh by the closest point facing within 60 degrees of its old face (so it stays on its own lip or
-    lid). Returns the band's vertex ids (those moved)."""
+    source space; adjacency (n, n) CSR the target's vertex adjacency. The shift (matched minus closest
+    point, source space) is interpolated into the band (:func:`band_shift`); each band vertex's point plus
+    its shift is put back on the fine mesh by the closest point facing within 60 degrees of its old face
+    (so it stays on its own lip or lid). Returns the band's vertex ids (those moved)."""
     if rim_ids.size == 0 or rings <= 0:
         return np.zeros(0, dtype=np.int64)
     on = lambda f, b: np.einsum("nk,nkd->nd", b, fine_query.v[fine_query.f[f]])  # noqa: E731
