@@ -157,7 +157,7 @@ def test_cut_off_vertex_moves_to_its_rings_sheet():
     lower, fl = _grid(11, 0.0)
     upper, fu = _grid(11, 0.002, offset=len(lower))
     fine_x, fine_f = np.vstack([lower, upper]), np.vstack([fl, fu])
-    fine_edges = np.asarray(MeshTopology.from_faces(fine_f).edges)
+    fine_adj = MeshTopology.from_faces(fine_f).adjacency
     tv, tf = _grid(6, 0.001)
     tv[:, :2] += 0.013                                  # not over the fine vertices
     topo = MeshTopology.from_faces(tf)
@@ -167,7 +167,7 @@ def test_cut_off_vertex_moves_to_its_rings_sheet():
     face[[cut_off, boundary]] = q_up.closest(tv[[cut_off, boundary]])[0] + len(fl)
     frozen = np.asarray(topo.vertex_boundary, dtype=bool)
     assert frozen[boundary] and not frozen[cut_off]
-    ids, new_face, bary, dist = repair_cut_off(tv, np.asarray(topo.edges), face, fine_x, fine_f, fine_edges, frozen)
+    ids, new_face, bary, dist = repair_cut_off(tv, np.asarray(topo.edges), face, fine_x, fine_f, fine_adj, frozen)
     assert ids.tolist() == [cut_off]
     assert new_face[0] < len(fl)                         # on the lower sheet, right under the vertex
     p = np.einsum("k,kd->d", bary[0], fine_x[fine_f[new_face[0]]])
@@ -179,7 +179,7 @@ def test_cut_off_vertex_moves_to_its_rings_sheet():
     top = np.flatnonzero(tv[:, 1] > 0.5)
     face2[cut_off] = q_low.closest(tv[[cut_off]])[0][0]
     face2[top] = q_up.closest(tv[top])[0] + len(fl)
-    assert repair_cut_off(tv, np.asarray(topo.edges), face2, fine_x, fine_f, fine_edges, frozen)[0].size == 0
+    assert repair_cut_off(tv, np.asarray(topo.edges), face2, fine_x, fine_f, fine_adj, frozen)[0].size == 0
 
 
 def test_real_scan_other_topology(ict_remesh3, ict):

@@ -112,7 +112,8 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
 
     h = source.hierarchy
     ff = np.asarray(h.faces(h.levels), dtype=np.int64)
-    edges = np.asarray(h.topology(h.levels).edges, dtype=np.int64)
+    fine_topo = h.topology(h.levels)          # cached on the hierarchy, its adjacency too
+    edges = np.asarray(fine_topo.edges, dtype=np.int64)
     x_src = np.asarray(source.vertices, dtype=np.float64)
     # Each source landmark at its closest fine-mesh point. (Through the source's own map, pairs.source
     # @ source.T, measured worse on the re-triangulated identity: largest landmark residual 0.34 cm
@@ -132,17 +133,17 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     # a median edge (a hole both faces have; measured on the re-triangulated identity: fine-vertex error
     # mean 0.313 -> 0.297 ICT median edges); the projection accepts such a match for every vertex.
     rim_tol = target.median_edge * scale
-    fit_rim_tol = np.where(h.topology(h.levels).vertex_boundary, rim_tol, 0.0)
+    fit_rim_tol = np.where(fine_topo.vertex_boundary, rim_tol, 0.0)
     # The fit's landmarks: the given ones, the lip contours densified and the lid rims both faces have
     # (contours.py); the quality reports the given ones alone.
     fit_rows, fit_points, used = _fit_landmarks(pairs, lm_rows, lt, opts, fine_q, tq, src_v, tv,
-                                                h.topology(h.levels).boundary_loops, target)
+                                                fine_topo.boundary_loops, target)
     x_fit, info = nicp(x0, ff, edges, fit_rows, fit_points, tq, fit_rim_tol, data_mask, edge_w, opts, progress)
     info.update(used)
 
     # Project onto the target; fine vertices without a valid target point keep the fitted position.
     x_new, face, covered, info["untangle_rounds"] = project_fine(
-        x_fit, ff, edges, tq, opts.max_distance[1], opts.min_normal_cos, rim_tol, data_mask)
+        x_fit, ff, fine_topo.adjacency, tq, opts.max_distance[1], opts.min_normal_cos, rim_tol, data_mask)
     bary = np.zeros((len(x_new), 3))
     on = face >= 0
     fv = target.skin[face[on]]
@@ -175,12 +176,13 @@ def transfer(source, vertices, faces, landmarks=None, *, source_landmarks=None, 
     # A vertex cut off from its whole ring on the fine mesh (the other lip on a closed mouth) is moved to
     # its ring's sheet (consistency.py).
     ids, rface, rbary, rdist = repair_cut_off(p_skin, np.asarray(target.topology.edges), tface, vertices_out, ff,
-                                              edges, np.asarray(target.topology.vertex_boundary, dtype=bool))
+                                              fine_topo.adjacency,
+                                              np.asarray(target.topology.vertex_boundary, dtype=bool))
     tface[ids], tbary[ids], tdist[ids] = rface, rbary, rdist
     info["cut_off_repaired"] = int(ids.size)
     # A vertex on one of the target's own inner rims (mouth, eyes) goes to the fine rim point at the same
     # normalised arc length between the rim's corners, measured in source space (rims.py).
-    ids, rface, rbary = rim_points_on_fine(pairs, target.topology, p_skin, lm_t, h.topology(h.levels), x_src,
+    ids, rface, rbary = rim_points_on_fine(pairs, target.topology, p_skin, lm_t, fine_topo, x_src,
                                            lm_rows @ x_src, ff)
     # The band inside those rims follows the rims' shift from their closest points (rims.py, carry_rim_shift).
     band = carry_rim_shift(ids, rface, rbary, tface, tbary, fine_q, target.topology.adjacency, rim_band_rings)

@@ -50,13 +50,14 @@ CUT_OFF_SHARE = 0.8
 
 
 def repair_cut_off(points: np.ndarray, target_edges: np.ndarray, face: np.ndarray, fine_x: np.ndarray,
-                   fine_faces: np.ndarray, fine_edges: np.ndarray, frozen: np.ndarray,
+                   fine_faces: np.ndarray, fine_adjacency, frozen: np.ndarray,
                    rings: int = CONSISTENT_RINGS):
     """Move target vertices cut off from their ring to the fine faces their ring is on.
 
     points (N, 3): the target vertices (here: the skin's), target_edges (E, 2) into them; face (N,)
-    int64: each one's fine face (-1: none); fine_x (Vn, 3), fine_faces (Ff, 3), fine_edges (Ef, 2): the
-    fitted fine mesh; frozen (N,) bool: vertices left as they are (the target's boundary).
+    int64: each one's fine face (-1: none); fine_x (Vn, 3), fine_faces (Ff, 3) and fine_adjacency (Vn, Vn)
+    CSR (``MeshTopology.adjacency``): the fitted fine mesh; frozen (N,) bool: vertices left as they are
+    (the target's boundary).
     Returns ``(ids (K,) int64, face (K,), bary (K, 3), dist (K,))`` for the vertices moved.
     """
     import igl
@@ -69,7 +70,7 @@ def repair_cut_off(points: np.ndarray, target_edges: np.ndarray, face: np.ndarra
     # P: target vertex -> its fine face's vertices; R: -> the fine vertices within `rings` of those.
     rows = np.repeat(np.flatnonzero(has), 3)
     P = sp.csr_matrix((np.ones(rows.size), (rows, fine_faces[face[has]].ravel())), shape=(n, nv))
-    step = edge_adjacency(fine_edges, nv) + sp.identity(nv, format="csr")
+    step = fine_adjacency + sp.identity(nv, format="csr")
     within = step
     for _ in range(rings - 1):                                  # fine vertices within `rings` edges
         within = ((within @ step) > 0).astype(np.float64)

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mesh import edge_adjacency
 from .closest import SurfaceQuery
 from .fit import match
 
@@ -29,8 +28,9 @@ def _bad_faces(x, ff, target_normal_at_vertex) -> np.ndarray:
     return flipped | thin if THIN_TOO else flipped
 
 
-def project_fine(x_fit, ff, edges, tq: SurfaceQuery, limit, min_cos, rim_tol, data_mask):
-    """Project fitted fine vertices (n, 3) onto the target (normalised coordinates).
+def project_fine(x_fit, ff, adj, tq: SurfaceQuery, limit, min_cos, rim_tol, data_mask):
+    """Project fitted fine vertices (n, 3) onto the target (normalised coordinates); ``adj`` (n, n) CSR
+    the fine mesh's vertex adjacency (``MeshTopology.adjacency``).
 
     Returns ``(x (n, 3), face (n,) target skin face of each vertex, covered (n,) bool, rounds)``.
     Covered vertices lie on the target surface; the others keep their fitted position. Vertices of
@@ -41,7 +41,6 @@ def project_fine(x_fit, ff, edges, tq: SurfaceQuery, limit, min_cos, rim_tol, da
     face, pt, ok = match(x_fit, ff, tq, limit, min_cos, rim_tol)
     covered = ok & data_mask
     x = np.where(covered[:, None], pt, x_fit)
-    adj = edge_adjacency(edges, n)
     deg = np.asarray(adj.sum(axis=1)).ravel()
     rounds = 0
     for rounds in range(1, UNTANGLE_ROUNDS + 1):

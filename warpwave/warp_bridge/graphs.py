@@ -151,8 +151,7 @@ class PreviewGraphs:
         entry = graphs.get(buf.ptr)
         if entry is None:
             entry = graphs[buf.ptr] = self._pinned_graph(p["h_in_wp"], buf)
-        wp.capture_launch(entry["graph"], entry["stream"])
-        wp.synchronize_stream(entry["stream"])
+        self._replay(entry)
 
     def run_pinned(self, src: wp.array, dst: wp.array) -> wp.array:
         """(CUDA) A pinned host frame ``src`` -> the pinned host result ``dst``, both (1, v) vec3 warp cpu
@@ -168,8 +167,7 @@ class PreviewGraphs:
             while len(pairs) >= self.PINNED_GRAPHS:
                 pairs.pop(next(iter(pairs)))
         pairs[key] = entry                      # most recent last
-        wp.capture_launch(entry["graph"], entry["stream"])
-        wp.synchronize_stream(entry["stream"])
+        self._replay(entry)
         return dst
 
     def run_direct(self, src_ptr: int, dst_ptr: int) -> None:
@@ -207,6 +205,12 @@ class PreviewGraphs:
         """A (1, v) vec3 device array at address ``ptr``: host memory mapped into the device (pinned, or
         registered), read and written over the bus."""
         return wp.array(ptr=ptr, shape=(1, self.v), dtype=wp.vec3, device=self.device)
+
+    @staticmethod
+    def _replay(entry: dict) -> None:
+        """Launch a :meth:`_pinned_graph` entry's graph on its stream and wait for it."""
+        wp.capture_launch(entry["graph"], entry["stream"])
+        wp.synchronize_stream(entry["stream"])
 
     def _pinned_graph(self, src: wp.array, dst: wp.array) -> dict:
         """The captured graph of one pinned (src, dst) pair (it keeps both arrays alive)."""
