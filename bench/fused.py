@@ -9,9 +9,10 @@ expression deltas the frames are blended from), so the timing machine needs neit
 the face data. The timing run then measures, each row with the reference timed beside it:
 
 - the copy floor: a device-to-device copy of 1 GiB (bytes read + written per second);
-- batch, device-resident: the multi-launch kernels (``kernel="multi"``, the previous baseline) and
-  the fused kernel for several (frames per block, threads per block), as frames/s and the fraction of
-  the floor F x Vn x 24 B / bandwidth;
+- batch, device-resident: the multi-launch kernels (``kernel="multi"``, the previous baseline),
+  the fused kernel for several (frames per block, threads per block) and, for global details, the
+  coarse form (``kernel="coarse"``), as frames/s and the fraction of the floor F x Vn x 24 B /
+  bandwidth;
 - preview, one frame in a CUDA graph, host in / host out (a new output per call, the caller's ``out=``,
   NumPy frames and outs page-locked in place, pinned frames) and device in / device out;
 - batch with host data: NumPy in / NumPy out (new output per call, and ``out=``), pinned in / pinned
@@ -274,6 +275,12 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                                          max_err=float(np.abs(got - ref).max()), bound=bound,
                                          max_vs_multi=float(np.abs(got - got_multi).max())))
             pipes.append((repr(p.fused), kw, p))
+        if plan.identity_from == plan.prediction[0].shape[1]:     # global details: the coarse form too
+            p = plan.pipeline(device, kernel="coarse")
+            got = p.retarget(few)
+            res["agreement"].append(dict(workload=plan.name, path="coarse", max_err=float(np.abs(got - ref).max()),
+                                         bound=bound, max_vs_multi=float(np.abs(got - got_multi).max())))
+            pipes.append(("coarse", {}, p))
         for a in res["agreement"]:
             if a["workload"] == plan.name:
                 log(f"  agree {a['path']}: {a['max_err']:.2e} (bound {a['bound']:.2e})")

@@ -66,7 +66,7 @@ def fused_tables(prediction, update, sizes, maps, map_details: int, s0, t0, devi
     return t
 
 
-KERNEL_CHOICES = ("auto", "fused", "multi")
+KERNEL_CHOICES = ("auto", "fused", "multi", "coarse")
 # Block shapes of the fused kernel (frames per block, threads per block, form) per device kind. cpu: one lane
 # per block (Warp's CPU tile semantics), eight frames for independent accumulators, CSR rows read by the
 # C++ gather ("native", kernels/fused.py _ARRAY_GATHER) or Warp's ("csr"): the same sums in the same
@@ -157,8 +157,9 @@ def choose_fused(device, vn: int, kernel: str, frames_per_block, block_dim, layo
     tile capacity >= ``vn`` with the most frames per block, up to the default, that fit, where
     :func:`cuda_auto` says ``"fused"``. ``layout``: the CUDA form (:data:`LAYOUTS`; default the
     measured one of :data:`FUSED_DEFAULTS`).
-    ``kernel="fused"`` raises ValueError where it does not fit; ``"multi"`` returns None."""
-    if kernel == "multi":
+    ``kernel="fused"`` raises ValueError where it does not fit; ``"multi"`` and ``"coarse"`` (the
+    pipeline's own form, :mod:`.coarse`) return None."""
+    if kernel in ("multi", "coarse"):
         return None
     if FK is None:
         if kernel == "fused":

@@ -8,6 +8,7 @@ import warp as wp
 from ..checks import check_int
 from . import schedule
 from .arrays import array_kind, frames_shape, host_out, host_view, real_array
+from .coarse import CoarseForm, auto_takes_coarse, coarse_tables
 from .fused import (KERNEL_CHOICES, PREVIEW_BLOCK_DIM, FusedChoice, bank_order, choose_fused, enqueue_fused,
                     fused_tables)
 from .graphs import PreviewGraphs
@@ -35,15 +36,19 @@ class WarpRetargetPipeline(_Runner):
         are not applied (``RetargetPlan.identity_from``: V_0 for global details, V_n for local).
         None: V_0 if ``coefficient_maps`` has V_0 rows, else V_n (all maps applied).
     device, cpu_threads, max_chunk_bytes, device_chunk_frames : as :class:`WarpWavelets`.
-    kernel : "auto" (default) | "fused" | "multi". "fused": one launch per chunk
+    kernel : "auto" (default) | "fused" | "multi" | "coarse". "fused": one launch per chunk
         (:mod:`warpwave.kernels.fused`, a block of frames per thread block, held in shared memory on
         CUDA); "multi": the multi-launch kernels (:mod:`warpwave.kernels.lifting`): 2n analysis + 2n
-        synthesis - 1 launches for n levels, fewer with lazy lifting. "auto" takes the fused kernel on
-        cpu (measured 2x the multi-launch kernels there) and on CUDA where a frame block fits the shared
-        memory per block (up to 19,200 vertices for one frame on an H100; measured 1.55x the
-        multi-launch kernels there with sliced-ELL tables, :func:`~.fused.cuda_auto`), else the
-        multi-launch kernels (see :func:`~.fused.choose_fused`); :attr:`fused` says which (None:
-        multi-launch).
+        synthesis - 1 launches for n levels, fewer with lazy lifting; "coarse" (global details only: the
+        maps past the base the identity): ``T = T0 + E + B (M - I) R E`` in two launches per chunk, a
+        dense product onto the base and a sparse correction back (:mod:`warpwave.kernels.coarse`).
+        "auto" takes the fused kernel on cpu (measured 2x the multi-launch kernels there) and on CUDA
+        where a frame block fits the shared memory per block (up to 19,200 vertices for one frame on an
+        H100; measured 1.55x the multi-launch kernels there with sliced-ELL tables,
+        :func:`~.fused.cuda_auto`); elsewhere on CUDA the coarse form with global details (measured 1.85x
+        the multi-launch kernels at 81,534 vertices, :func:`~.coarse.coarse_auto`), else the
+        multi-launch kernels (see :func:`~.fused.choose_fused`). :attr:`fused` and :attr:`coarse` say
+        which (both None: multi-launch).
     frames_per_block, block_dim : the fused kernel's frames per block (1, 2, 3, 4 or 8) and threads
         per block (CUDA); default: 8 frames, one lane on cpu; 3 frames, 512 threads on CUDA. A preview
         frame (:attr:`preview_form`: "grid" by default on CUDA, "fused" on cpu) runs every stage in one
@@ -84,6 +89,16 @@ class WarpRetargetPipeline(_Runner):
                                        self.target_neutral, self.target_residual)
         self._steps = schedule.retarget(self._lazy)
         self.fused = choose_fused(self.device, vn, kernel, frames_per_block, block_dim)
+        self.coarse = None
+        if kernel == "auto" and auto_takes_coarse(self.device.is_cuda, bool(self.map_details), v0, self.fused is not None):
+            kernel, self.fused = "coarse", None
+        if kernel == "coarse":
+            if self.map_details:
+                raise ValueError("kernel='coarse' needs global details (maps the identity past the "
+                                 f"{v0} base coefficients); details_identity_from is {k}")
+            self.coarse = CoarseForm(coarse_tables(self.prediction, self.update,
+                                                   self.sizes, full[:v0], self.source_neutral,
+                                                   self.target_neutral, self.device), v0, self.device)
         self._fused_tables = None
         self._grid = None
         self._pinned_last = None        # (frame, out, pinned views) of the last pinned preview
@@ -105,7 +120,9 @@ class WarpRetargetPipeline(_Runner):
     def _enqueue(self, src, dst, record, slot: int = 0):
         """Launches of one chunk: source frames ``src`` (c, V_n) -> target frames ``dst`` (c, V_n): one
         fused launch (:attr:`fused`) or the multi-launch sequence. ``slot``: the cpu worker's index."""
-        if self.fused is not None:
+        if self.coarse is not None:
+            self.coarse.enqueue(src, dst, record)
+        elif self.fused is not None:
             self._enqueue_fused(src, dst, record, slot)
         else:
             self._enqueue_multi(src, dst, record)
