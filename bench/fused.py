@@ -435,6 +435,12 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                         res["batch"].append(r)
                         log(f"  host {cname} {pname}: {r['frames_per_s']:.0f} frames/s "
                             f"({100 * r['of_pinned_copies']:.0f}% of the pinned copies' rate)")
+                # auto's pinned out and NumPy out= (the last two cases run) against its NumPy in / out,
+                # before the registered run below writes ``out`` again (with the multi-launch kernels)
+                check = auto.retarget(x[:64])
+                res["agreement"].append(dict(workload=plan.name, path="pinned in/out and numpy out= equal numpy in/out",
+                                             equal=bool(np.array_equal(pin_out.numpy()[:64], check)
+                                                        and np.array_equal(out[:64], check))))
                 # The caller's arrays page-locked in place (warp_bridge/register.py): registered on the
                 # first call (timed alone), then read and written by DMA with no staging copy.
                 adapter = multi._arrays.host
@@ -452,10 +458,6 @@ def _run(plans, device, frames, host_frames, log, section, init) -> dict:
                 log(f"  host numpy out= registered in place, multi: {r['frames_per_s']:.0f} frames/s "
                     f"({100 * r['of_pinned_copies']:.0f}% of the pinned copies' rate; first call {first:.3f} s)")
                 reg_ok = bool(np.array_equal(out[:64], multi.retarget(x[:64])))
-                check = auto.retarget(x[:64])
-                res["agreement"].append(dict(workload=plan.name, path="pinned in/out and numpy out= equal numpy in/out",
-                                             equal=bool(np.array_equal(pin_out.numpy()[:64], check)
-                                                        and np.array_equal(out[:64], check))))
                 res["agreement"].append(dict(workload=plan.name, path="numpy out= registered equals numpy in/out",
                                              equal=reg_ok))
                 del pin_in, pin_out, out, x

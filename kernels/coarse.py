@@ -53,7 +53,10 @@ __all__ = ["PROJECT_THREADS", "PROJECT_FRAMES", "PROJECT_ROWS", "PROJECT_CHUNK",
 PROJECT_THREADS = 256
 PROJECT_FRAMES = 64
 PROJECT_ROWS = 128            # base vertices per block (16 thread rows x 8); R^T is padded to a multiple
-PROJECT_CHUNK = 16            # fine vertices per shared-memory chunk
+# Fine vertices per shared-memory chunk of the projection. Measured on an H200 (2026-12-25, the kernel
+# alone, tools/probe_coarse.py): 32 against 16 and 8, paper scale 100k frames 12.46 / 15.75 / 14.66 ms,
+# 10k 1.65 / 2.04 / 1.99; production 20,000 frames 46.2 / 59.5 / 55.1, 2,000 5.26 / 6.95 / 6.49.
+PROJECT_CHUNK = 32
 _PROJECT_STRIDE = 3 * PROJECT_FRAMES + 4     # words per vertex row of the E chunk: +4 spreads the stores' banks
 CORRECT_FRAMES = 32
 CORRECT_THREADS = 256

@@ -53,7 +53,7 @@ def test_coarse_form_equals_oracle(tables, device):  # noqa: F811
     out = p.retarget(S)
     assert out.shape == S.shape and out.dtype == np.float32
     assert_close(out, ref, bound, "retarget coarse")
-    assert_close(p.retarget(S[7]), ref[7], bound, "retarget coarse")
+    assert np.array_equal(p.retarget(S[7]), out[7])                 # a frame alone: the batch's bits
     multi = WarpRetargetPipeline(N, A, maps, S0, T0, device=device, details_identity_from=k, kernel="multi")
     assert np.abs(out - multi.retarget(S)).max() <= bound          # to float32 rounding, not bit for bit
     import warp as wp
@@ -84,14 +84,18 @@ vec = lambda x: wp.array(np.asarray(x, np.float32), dtype=wp.vec3, device="cpu")
 dev = wp.get_device("cpu")
 tb = coarse_tables(N, A, sizes, d["maps"][:sizes[0]], vec(d["S0"]), vec(d["T0"]), dev)
 out = {}
-for name in ("tiled", "plain", "tiled 3 splits, 2 parts", "tiled chunk 32", "tiled chunk 8"):
-    form = CoarseForm(tb, sizes[0], dev, tiled=name != "plain", chunk=int(name.split()[-1]) if "chunk" in name else 16)
+for name in ("tiled", "plain", "tiled 3 splits, 2 parts", "tiled chunk 16", "tiled chunk 8"):
+    form = CoarseForm(tb, sizes[0], dev, tiled=name != "plain", chunk=int(name.split()[-1]) if "chunk" in name else 32)
     if name.endswith("parts"):        # a small batch's shape: the fine vertices split between blocks
         form.launch_shape = lambda frames, vn: (3, 2)
     src = vec(d["S"])
     dst = wp.zeros_like(src)
     form.enqueue(src, dst)
     out[name] = dst.numpy()
+    if name == "tiled":               # frame 3 alone: the same sums in the same order as in the batch
+        one = vec(d["S"][3:4])
+        form.enqueue(one, one)
+        out["tiled frame 3 alone"] = one.numpy()
 np.savez(sys.argv[2], **out)
 """
 
@@ -123,10 +127,13 @@ def test_tiled_kernels_with_real_lanes_on_cpu(case, tables, tmp_path):  # noqa: 
     ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
     got = np.load(tmp_path / "out.npz")
     bound = tol(S - S0, S0, T0)
+    assert np.array_equal(got["tiled frame 3 alone"][0], got["tiled"][3])
     for name in got.files:
+        if name.endswith("alone"):
+            continue
         assert_close(got[name], ref, bound, f"retarget coarse {name.split()[0]}, cpu lanes")
         assert np.abs(got[name] - got["plain"]).max() <= bound
-    assert len(got.files) == 5
+    assert len(got.files) == 6
 
 
 def test_auto_choice(monkeypatch):

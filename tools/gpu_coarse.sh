@@ -5,7 +5,7 @@
 # production and paper scale (its batch rows include the coarse form; at production scale "auto" is it);
 # the CUDA tests of the coarse form and the fused kernel, or of every CUDA test file.
 # Usage (repository root, warp importable): bash tools/gpu_coarse.sh PLANS OUT_DIR STAGE...
-#   STAGE: probe | production | paper | tests | alltests
+#   STAGE: probe | production | paper | coarsetests | tests | alltests
 set -u
 plans=${1:?usage: bash tools/gpu_coarse.sh PLANS OUT_DIR STAGE...}
 out=${2:?usage: bash tools/gpu_coarse.sh PLANS OUT_DIR STAGE...}
@@ -16,14 +16,16 @@ python3 -c "import warp; print('warp', warp.__version__)" | tee -a "$out/gpu.txt
 for stage in "$@"; do
   echo "== $stage $(date -u +%H:%M:%S)"
   case $stage in
-    probe) timeout 240 python3 tools/probe_coarse.py "$plans" --rounds 2 --out "$out/coarse-probe.json" 2>&1 \
+    probe) timeout 190 python3 tools/probe_coarse.py "$plans" --rounds 2 --out "$out/coarse-probe.json" 2>&1 \
              | grep -v "^Module" | grep -v '"kind": "batch",' | tail -40
            python3 -c "import json,sys; [print(r['workload'], r['frames'], r['path'], r['round'], round(r['ms'],2), round(100*r['fraction_of_floor'],1)) for r in json.load(open(sys.argv[1])) if r['kind']=='batch']" "$out/coarse-probe.json" ;;
-    production) timeout 260 python3 -m bench.fused --plans "$plans" --device cuda --only production --frames 20000 \
+    production) timeout 200 python3 -m bench.fused --plans "$plans" --device cuda --only production --frames 20000 \
                   --host-frames 5000 --out "$out/production" 2>&1 | grep -v "^Module" | tail -45 ;;
     paper) timeout 220 python3 -m bench.fused --plans "$plans" --device cuda --only paper --frames 100000 \
              --out "$out/paper" 2>&1 | grep -v "^Module" | tail -45 ;;
-    tests) timeout 200 python3 -m pytest -q -p no:cacheprovider tests/test_coarse.py tests/test_fused.py 2>&1 \
+    coarsetests) timeout 170 python3 -m pytest -q -p no:cacheprovider tests/test_coarse.py 2>&1 \
+             | tail -12 | tee "$out/coarse-tests.txt" ;;
+    tests) timeout 170 python3 -m pytest -q -p no:cacheprovider tests/test_coarse.py tests/test_fused.py 2>&1 \
              | tail -30 | tee "$out/tests.txt" ;;
     alltests) timeout 400 python3 -m pytest -q -p no:cacheprovider tests/test_coarse.py tests/test_fused.py \
                 tests/test_warp_bridge.py tests/test_grid_preview.py tests/test_warp_backend.py \

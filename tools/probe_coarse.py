@@ -35,14 +35,14 @@ def main(argv=None):
     dev = wp.get_device(args.device)
     sync = (lambda: wp.synchronize_device(dev))
     bw = copy_bandwidth(dev) if dev.is_cuda else None
-    rows = [dict(kind="meta", device=str(dev), gpu=dev.name if dev.is_cuda else None, warp=wp.__version__,
-                 copy_bandwidth_Bps=bw)]
+    rows = []
 
     def emit(r):
         rows.append(r)
         print(json.dumps(r), flush=True)
 
-    emit(rows[0])
+    emit(dict(kind="meta", device=str(dev), gpu=dev.name if dev.is_cuda else None, warp=wp.__version__,
+              copy_bandwidth_Bps=bw))
     counts = {"paper": (100000, 10000), "production": (20000, 2000)}
     for name in args.only:
         plan = Plan(args.plans / f"plan-{name}.npz")
@@ -96,7 +96,7 @@ def main(argv=None):
                                     block_dim=CK.CORRECT_THREADS, device=dev)
 
                 for label, fn, size in (("project", project, CK.PROJECT_CHUNK), ("correct", correct, None),
-                                        ("project", project, 8), ("project", project, 32)):
+                                        ("project", project, 16), ("project", project, 8)):
                     if size is not None:
                         chunk[0] = size
                     m = measure(fn, sync=sync, budget_s=0.5, min_repeats=3, max_repeats=20)

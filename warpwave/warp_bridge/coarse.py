@@ -125,6 +125,14 @@ def coarse_tables(prediction, update, sizes, base_maps: np.ndarray, s0: wp.array
     return t
 
 
+# Fine vertices per split of the projection (CoarseForm.launch_shape): one split at paper scale (5,214
+# vertices), ten at production (81,534), where 2,000 frames make 32 blocks of 64 frames for 132 SMs. The
+# first form chose splits per batch (two SMs' worth of blocks): on an H200 2,000 production frames took
+# 6.95 ms with 9 splits against 59.5 ms / 10 for 20,000 frames with 1; per mesh, the bits no longer
+# depend on the batch.
+SPLIT_VERTICES = 8192
+
+
 class CoarseForm:
     """The coarse form a pipeline runs: its tables, ``tiled`` (the tiled kernels: the CUDA default) and a
     scratch (frames, V_0) vec3 array of the projections per calling thread, grown as chunks need."""
@@ -155,13 +163,15 @@ class CoarseForm:
         return a[:rows]
 
     def launch_shape(self, frames: int, vn: int) -> tuple[int, int]:
-        """(splits, parts) of the tiled kernels for ``frames`` frames of ``vn`` vertices: splits of the
-        projection's fine vertices where its frame blocks alone would leave the device's SMs idle (a
-        small batch), parts of the correction's slices likewise."""
-        sms = max(1, int(getattr(self.device, "sm_count", 0) or 1))
-        blocks = -(-frames // CK.PROJECT_FRAMES) * -(-self.v0 // CK.PROJECT_ROWS)
+        """(splits, parts) of the tiled kernels for ``frames`` frames of ``vn`` vertices. ``splits``: the
+        projection's fine vertices in consecutive ranges of about :data:`SPLIT_VERTICES`, each summed by
+        its own blocks, so that a small batch of a large mesh still fills the device; it depends on the
+        mesh alone, so a frame's sums run in the same order in any batch (a frame retargets to the same
+        bits alone or with others). ``parts``: the correction's slices between blocks of the same frames
+        where its frame blocks alone would leave SMs idle (no effect on the values)."""
         chunks = -(-vn // self.chunk)
-        splits = max(1, min(chunks // 16, -(-2 * sms // blocks)))
+        splits = max(1, min(chunks, -(-vn // SPLIT_VERTICES)))
+        sms = max(1, int(getattr(self.device, "sm_count", 0) or 1))
         blocks = -(-frames // CK.CORRECT_FRAMES)
         parts = max(1, min(-(-vn // CK.SLICE) // 8, -(-4 * sms // blocks)))
         return splits, parts
