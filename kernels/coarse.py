@@ -11,7 +11,8 @@ because ``synthesize(analyze(E)) = E`` and ``M - I`` is zero but on the V_0 base
 so ``B`` is Butterfly subdivision of the base, the prediction stages only). Per frame that is two
 products instead of 4n lifting stages with a barrier each:
 
-1. :func:`project_kernel`: ``C = (M - I) R E``, (F, V_0) vec3. ``R`` is dense in practice (Lounsbery's
+1. :func:`project_kernel`: ``R E``, (F, V_0) vec3 per split of the fine vertices (the correction adds
+   the splits and applies ``M - I``; the plain form writes ``(M - I) R E`` itself). ``R`` is dense in practice (Lounsbery's
    analysis reaches 55 of ICT's 97 base vertices from a fine vertex on average), so this is a matrix
    product, (V_0 x V_n) times (V_n x 3F), of V_0 x 3 multiply-adds per vertex-frame: compute-bound
    with the operands in registers, not latency-bound on table loads as the lifting stages are.
@@ -23,8 +24,9 @@ products instead of 4n lifting stages with a barrier each:
    shared-memory read is one broadcast instead of 32 lanes' reads of 32 rows.
 
 DRAM sees the source frames twice (once per kernel) and the target frames once. Both kernels have a
-plain form (one thread per output, every device; the cpu path and the oracle of the tiled forms) and a
-tiled form (CUDA, and Warp's cpu device with ``enable_cpu_blocks`` in the tests):
+plain form (one thread per output, every device: the cpu path, a reference, slow: 64 paper-scale frames
+in 138 ms against 8 ms for the fused cpu kernel on a 2-core VM, so ``kernel="auto"`` never takes it on
+cpu) and a tiled form (CUDA, and Warp's cpu device with ``enable_cpu_blocks`` in the tests):
 
 - project, tiled: a block of :data:`PROJECT_THREADS` threads takes :data:`PROJECT_FRAMES` frames and up
   to :data:`PROJECT_ROWS` base vertices; it walks the fine vertices in chunks of :data:`PROJECT_CHUNK`,

@@ -50,19 +50,20 @@ def coarse_operators(prediction, update, sizes) -> tuple[np.ndarray, sp.csr_matr
     and alpha^j (V_j, n_j) (``update`` None or a level's empty matrix: lazy), so that for any E (V_n, 3)
     ``analyze(E)[:V_0] = R E`` and ``synthesize`` of base coefficients ``c`` with zero details is ``B c``.
 
-    R is built as the analysis applied to the rows of the identity, level by level (sparse products);
-    B as the predictions alone applied to the base identity (zero details: every update adds zero)."""
+    R is built from the left: the analysis is ``A = U_0 P_0 U_1 P_1 .. U_{n-1} P_{n-1}`` (level j's
+    prediction ``P_j`` then its update ``U_j``, finest level first), so ``R = [I 0] A`` is V_0 dense rows
+    multiplied by one sparse stage at a time, coarsest first (V_0 x nnz work; the rows reach the columns of
+    level j + 1 at stage j). B is the predictions alone applied to the base identity (zero details:
+    every update adds zero)."""
     n = len(prediction)
-    vn = sizes[-1]
-    rows = sp.identity(vn, format="csr", dtype=np.float64)
-    for j in range(n - 1, -1, -1):
+    v0, vn = sizes[0], sizes[-1]
+    R = np.zeros((v0, vn))
+    R[:, :v0] = np.eye(v0)
+    for j in range(n):
         vj, vj1 = sizes[j], sizes[j + 1]
-        top, odd, rest = rows[:vj], rows[vj:vj1], rows[vj1:]
-        odd = odd - sp.csr_matrix(prediction[j]) @ top
         if update is not None and update[j] is not None and update[j].nnz:
-            top = top + sp.csr_matrix(update[j]) @ odd
-        rows = sp.vstack([top, odd, rest], format="csr")
-    R = rows[:sizes[0]].toarray()
+            R[:, vj:vj1] += (sp.csr_matrix(update[j]).T @ R[:, :vj].T).T       # R U_j: odd += top U
+        R[:, :vj] -= (sp.csr_matrix(prediction[j]).T @ R[:, vj:vj1].T).T       # R P_j: top -= odd P
     B = sp.identity(sizes[0], format="csr", dtype=np.float64)
     for j in range(n):
         B = sp.vstack([B, sp.csr_matrix(prediction[j]) @ B], format="csr")
@@ -97,10 +98,9 @@ def slice_unions(B: sp.csr_matrix, rows: int = CK.SLICE, group: int = 4) -> tupl
         us.append(cols)
         ws.append(dense.T.ravel())                      # entry-major: the warp's 32 weights of one entry together
         off.append(off[-1] + len(cols))
-    u = np.concatenate(us) if us else np.zeros(1, np.int64)
-    uw = np.concatenate(ws) if ws else np.zeros(rows, np.float32)
-    return (np.asarray(off, np.int32), (u if len(u) else np.zeros(1, np.int64)).astype(np.int32),
-            (uw if len(uw) else np.zeros(rows, np.float32)).astype(np.float32))
+    if not us:                                          # no rows: one-element arrays, never read
+        return np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros(rows, np.float32)
+    return np.asarray(off, np.int32), np.concatenate(us).astype(np.int32), np.concatenate(ws).astype(np.float32)
 
 
 def coarse_tables(prediction, update, sizes, base_maps: np.ndarray, s0: wp.array, t0: wp.array, device
@@ -126,10 +126,10 @@ def coarse_tables(prediction, update, sizes, base_maps: np.ndarray, s0: wp.array
 
 
 # Fine vertices per split of the projection (CoarseForm.launch_shape): one split at paper scale (5,214
-# vertices), ten at production (81,534), where 2,000 frames make 32 blocks of 64 frames for 132 SMs. The
-# first form chose splits per batch (two SMs' worth of blocks): on an H200 2,000 production frames took
-# 6.95 ms with 9 splits against 59.5 ms / 10 for 20,000 frames with 1; per mesh, the bits no longer
-# depend on the batch.
+# vertices), ten at production (81,534), where 2,000 frames make only 32 blocks of 64 frames for an H200's
+# 132 SMs. The first forms chose splits per batch (two SMs' worth of blocks; on an H200, 16-vertex
+# chunks: 2,000 production frames in 6.95 ms with 9 splits, 20,000 in 59.5 ms with 1); per mesh, a
+# frame's bits do not depend on its batch.
 SPLIT_VERTICES = 8192
 
 
