@@ -13,7 +13,7 @@ import scipy.sparse as sp
 
 import warpwave.correspondence as corr
 from conftest_correspond import gt_points
-from warpwave.correspondence.closest import SurfaceQuery
+from warpwave.correspondence.closest import SurfaceQuery, shared_query
 from warpwave.data import ict_landmarks, ict_regions, lee_perry_smith
 from warpwave.io import read_landmarks
 from warpwave.remeshing.quality import surface_distances
@@ -134,6 +134,15 @@ def test_normal_compatible_closest_points():
     np.testing.assert_allclose(np.einsum("nk,nkd->nd", bary, v[f[face]]), pt, atol=1e-12)
     side = np.tile([1.0, 0.0, 0.0], (2, 1))                        # nothing faces +x
     assert (q.closest(p, side, 0.5)[0] == -1).all()
+    # the shared query (the source's surface, built once per source): one object per contents, the
+    # same answers as its own query, a new one when a vertex moves
+    s1 = shared_query(v, f)
+    assert shared_query(v.copy(), f.copy()) is s1
+    for a, b in zip(s1.closest(p, up, 0.5), q.closest(p, up, 0.5)):
+        assert np.array_equal(a, b)
+    moved = v.copy()
+    moved[0, 2] += 1e-9
+    assert shared_query(moved, f) is not s1
 
 
 def _grid(n: int, z: float, offset: int = 0):

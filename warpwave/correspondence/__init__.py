@@ -31,7 +31,7 @@ import scipy.sparse as sp
 
 from ..data import LID_CONTOURS, LIP_CONTOURS
 from ..mesh import validate_vertices
-from .closest import SurfaceQuery, barycentric, vertex_normals
+from .closest import SurfaceQuery, barycentric, shared_query, vertex_normals
 from .consistency import repair_cut_off
 from .contours import contour_points, rim_points
 from .fit import FitOptions, nicp, similarity
@@ -338,7 +338,7 @@ def _source_rows(points, tface, tbary, ff, source, src_v, src_f, reach, rows, nr
     283 of the Lee Perry-Smith scan's 8,838; identity002 as it is, jaw open, worst vertex 6.76x -> 0.91x
     the same-topology result's."""
     if src_f is not None:
-        q = SurfaceQuery(src_v, src_f)
+        q = shared_query(src_v, src_f)       # the source's own surface: built once per source
         face, _, bary, _ = q.closest(points)
         nf, _, nb, _ = q.closest(points, fine_normals[tface], min_cos=0.0)
         take = (nf >= 0) & (nf != face)

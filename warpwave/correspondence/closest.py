@@ -10,11 +10,14 @@ the final check, dot >= min_cos, decides).
 """
 from __future__ import annotations
 
+import hashlib
 import itertools
+import threading
+from collections import OrderedDict
 
 import numpy as np
 
-__all__ = ["SurfaceQuery", "barycentric", "vertex_normals"]
+__all__ = ["SurfaceQuery", "barycentric", "shared_query", "vertex_normals"]
 
 _DIRECTIONS = np.array([d for d in itertools.product((-1, 0, 1), repeat=3) if any(d)], dtype=np.float64)
 _DIRECTIONS /= np.linalg.norm(_DIRECTIONS, axis=1, keepdims=True)
@@ -131,3 +134,33 @@ class SurfaceQuery:
             hit |= self.rim_vertex[self.f[fi, k]] & (b[:, k] >= 1 - tol)
         out[ok] = hit
         return out
+
+
+_SHARED: "OrderedDict[bytes, SurfaceQuery]" = OrderedDict()
+_SHARED_SIZE = 4
+_SHARED_LOCK = threading.Lock()
+
+
+def shared_query(v: np.ndarray, f: np.ndarray) -> SurfaceQuery:
+    """A :class:`SurfaceQuery` of (v, f) shared by every call with the same contents (the last
+    :data:`_SHARED_SIZE` meshes kept): the source's own surface, which every transfer of one source
+    queries, is built once instead of once per target. Keyed by a hash of the arrays' bytes, so a
+    changed array gets a new query."""
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    f = np.ascontiguousarray(f, dtype=np.int64)
+    h = hashlib.blake2b(digest_size=16)
+    h.update(np.asarray(v.shape + f.shape, np.int64).tobytes())
+    h.update(v.tobytes())
+    h.update(f.tobytes())
+    key = h.digest()
+    with _SHARED_LOCK:
+        q = _SHARED.get(key)
+        if q is not None:
+            _SHARED.move_to_end(key)
+            return q
+    q = SurfaceQuery(v, f)
+    with _SHARED_LOCK:
+        _SHARED[key] = q
+        while len(_SHARED) > _SHARED_SIZE:
+            _SHARED.popitem(last=False)
+    return q
