@@ -12,10 +12,10 @@ so ``B`` is Butterfly subdivision of the base, the prediction stages only). Per 
 products instead of 4n lifting stages with a barrier each:
 
 1. :func:`project_kernel`: ``R E``, (F, V_0) vec3 per split of the fine vertices (the correction adds
-   the splits and applies ``M - I``; the plain form writes ``(M - I) R E`` itself). ``R`` is dense in practice (Lounsbery's
-   analysis reaches 55 of ICT's 97 base vertices from a fine vertex on average), so this is a matrix
-   product, (V_0 x V_n) times (V_n x 3F), of V_0 x 3 multiply-adds per vertex-frame: compute-bound
-   with the operands in registers, not latency-bound on table loads as the lifting stages are.
+   the splits and applies ``M - I``; the plain form writes ``(M - I) R E`` itself). ``R`` is dense in
+   practice (Lounsbery's analysis reaches 55 of ICT's 97 base vertices from a fine vertex on average),
+   so this is a matrix product, (V_0 x V_n) times (V_n x 3F), of V_0 x 3 multiply-adds per vertex-frame:
+   compute-bound with the operands in registers, not latency-bound on table loads as the lifting stages.
 2. :func:`correct_kernel`: ``T = T0 + E + B C``, one pass over the frames; ``B`` is sparse (15.3 base
    vertices per fine vertex on ICT's 3-level crop, 19.5 at 5 levels) and a block's C rows sit in shared
    memory. A warp takes 32 consecutive fine vertices, whose rows of B read the same few base vertices:
@@ -279,7 +279,8 @@ for (int s = s_begin + (w >> 2); s < s_end; s += phases) {
             if (f < F) {
                 const long long at = (long long)f * V + v;
                 const wp::vec3 x = S[at];
-                T[at] = wp::vec3(t0.c[0] + (x.c[0] - s0.c[0]) + acc[3 * r], t0.c[1] + (x.c[1] - s0.c[1]) + acc[3 * r + 1],
+                T[at] = wp::vec3(t0.c[0] + (x.c[0] - s0.c[0]) + acc[3 * r],
+                                 t0.c[1] + (x.c[1] - s0.c[1]) + acc[3 * r + 1],
                                  t0.c[2] + (x.c[2] - s0.c[2]) + acc[3 * r + 2]);
             }
         }
@@ -296,9 +297,10 @@ def _snippet(text: str, **constants) -> str:
 
 def _correct_block(capacity: int):
     @wp.func_native(_snippet(_CORRECT, CFB=CORRECT_FRAMES, CDS=_CORRECT_STRIDE))
-    def correct_block(cs: wp.tile(dtype=wp.float32, shape=(capacity * _CORRECT_STRIDE,)), src: wp.array2d(dtype=wp.vec3),
-                      coarse: wp.array2d(dtype=wp.vec3), tb: CoarseTables, dst: wp.array2d(dtype=wp.vec3),
-                      splits: int, block: int, part: int, parts: int, lane: int, bd: int):
+    def correct_block(cs: wp.tile(dtype=wp.float32, shape=(capacity * _CORRECT_STRIDE,)),
+                      src: wp.array2d(dtype=wp.vec3), coarse: wp.array2d(dtype=wp.vec3), tb: CoarseTables,
+                      dst: wp.array2d(dtype=wp.vec3), splits: int, block: int, part: int, parts: int, lane: int,
+                      bd: int):
         """One block of the correction (a multiple of 128 lanes; at most ``capacity`` base vertices)."""
         ...
 

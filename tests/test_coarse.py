@@ -12,10 +12,12 @@ import pytest
 from warpwave import Hierarchy
 from warpwave.kernels import coarse as CK
 from warpwave.warp_backend import WarpRetargetPipeline
-from warpwave.warp_bridge.coarse import MAX_BASE_VERTICES, auto_takes_coarse, coarse_auto, coarse_operators, slice_unions
+from warpwave.warp_bridge.coarse import (MAX_BASE_VERTICES, auto_takes_coarse, coarse_auto, coarse_operators,
+                                         slice_unions)
 
-from test_warp_backend import (EPS32, _oracle_case, _pipeline_case, assert_close, grid_faces, oracle_analyze,  # noqa: F401
-                               oracle_retarget, oracle_synthesize, random_tables, sizes_of, tables, tol)
+from test_warp_backend import (EPS32, _oracle_case, _pipeline_case, assert_close, grid_faces,  # noqa: F401
+                               oracle_analyze, oracle_retarget, oracle_synthesize, random_tables, sizes_of, tables,
+                               tol)
 
 FRAMES = CK.PROJECT_FRAMES + CK.CORRECT_FRAMES // 2 + 3     # a full and a partial block of each kernel
 

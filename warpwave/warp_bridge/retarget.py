@@ -45,7 +45,7 @@ class WarpRetargetPipeline(_Runner):
         "auto" takes the fused kernel on cpu (measured 2x the multi-launch kernels there) and on CUDA
         where a frame block fits the shared memory per block (up to 19,200 vertices for one frame on an
         H100; measured 1.55x the multi-launch kernels there with sliced-ELL tables,
-        :func:`~.fused.cuda_auto`); elsewhere on CUDA the coarse form with global details (measured 1.85x
+        :func:`~.fused.cuda_auto`); elsewhere on CUDA the coarse form with global details (measured 1.75-1.9x
         the multi-launch kernels at 81,534 vertices, :func:`~.coarse.coarse_auto`), else the
         multi-launch kernels (see :func:`~.fused.choose_fused`). :attr:`fused` and :attr:`coarse` say
         which (both None: multi-launch).
@@ -90,15 +90,16 @@ class WarpRetargetPipeline(_Runner):
         self._steps = schedule.retarget(self._lazy)
         self.fused = choose_fused(self.device, vn, kernel, frames_per_block, block_dim)
         self.coarse = None
-        if kernel == "auto" and auto_takes_coarse(self.device.is_cuda, bool(self.map_details), v0, self.fused is not None):
+        fits = self.fused is not None
+        if kernel == "auto" and auto_takes_coarse(self.device.is_cuda, bool(self.map_details), v0, fits):
             kernel, self.fused = "coarse", None
         if kernel == "coarse":
             if self.map_details:
                 raise ValueError("kernel='coarse' needs global details (maps the identity past the "
                                  f"{v0} base coefficients); details_identity_from is {k}")
-            self.coarse = CoarseForm(coarse_tables(self.prediction, self.update,
-                                                   self.sizes, full[:v0], self.source_neutral,
-                                                   self.target_neutral, self.device), v0, self.device)
+            tables = coarse_tables(self.prediction, self.update, self.sizes, full[:v0], self.source_neutral,
+                                   self.target_neutral, self.device)
+            self.coarse = CoarseForm(tables, v0, self.device)
         self._fused_tables = None
         self._grid = None
         self._pinned_last = None        # (frame, out, pinned views) of the last pinned preview
@@ -118,8 +119,9 @@ class WarpRetargetPipeline(_Runner):
                    plan.target_neutral, device=device, details_identity_from=plan.identity_from, **kwargs)
 
     def _enqueue(self, src, dst, record, slot: int = 0):
-        """Launches of one chunk: source frames ``src`` (c, V_n) -> target frames ``dst`` (c, V_n): one
-        fused launch (:attr:`fused`) or the multi-launch sequence. ``slot``: the cpu worker's index."""
+        """Launches of one chunk: source frames ``src`` (c, V_n) -> target frames ``dst`` (c, V_n): the
+        coarse form's two (:attr:`coarse`), one fused launch (:attr:`fused`) or the multi-launch sequence.
+        ``slot``: the cpu worker's index."""
         if self.coarse is not None:
             self.coarse.enqueue(src, dst, record)
         elif self.fused is not None:
