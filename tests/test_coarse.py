@@ -15,6 +15,7 @@ from warpwave.warp_backend import WarpRetargetPipeline
 from warpwave.warp_bridge.coarse import (MAX_BASE_VERTICES, auto_takes_coarse, coarse_auto, coarse_operators,
                                          slice_unions)
 
+from cpu_lanes import run_with_lanes
 from test_warp_backend import (EPS32, _oracle_case, _pipeline_case, assert_close, grid_faces,  # noqa: F401
                                oracle_analyze, oracle_retarget, oracle_synthesize, random_tables, sizes_of, tables,
                                tol)
@@ -73,22 +74,13 @@ def test_coarse_form_needs_global_details(tables):  # noqa: F811
 
 
 _LANES_SCRIPT = r"""
-import sys
-import numpy as np
-import warp as wp
-wp.config.enable_cpu_blocks = True          # Warp's cpu device then runs block_dim lanes with barriers
-wp.config.quiet = True
-wp.init()
 from warpwave.warp_bridge.coarse import CoarseForm, coarse_tables
-d = np.load(sys.argv[1], allow_pickle=True)
-N, A, sizes = list(d["N"]), list(d["A"]), [int(s) for s in d["sizes"]]
-vec = lambda x: wp.array(np.asarray(x, np.float32), dtype=wp.vec3, device="cpu")
 dev = wp.get_device("cpu")
 tb = coarse_tables(N, A, sizes, d["maps"][:sizes[0]], vec(d["S0"]), vec(d["T0"]), dev)
 out = {}
 for name in ("tiled", "plain", "tiled 3 splits, 2 parts", "tiled chunk 16", "tiled chunk 8"):
     form = CoarseForm(tb, sizes[0], dev, tiled=name != "plain", chunk=int(name.split()[-1]) if "chunk" in name else 32)
-    if name.endswith("parts"):        # a small batch's shape: the fine vertices split between blocks
+    if name.endswith("parts"):        # a large mesh's shape: the fine vertices in three splits, two parts
         form.launch_shape = lambda frames, vn: (3, 2)
     src = vec(d["S"])
     dst = wp.zeros_like(src)
@@ -107,12 +99,7 @@ def test_tiled_kernels_with_real_lanes_on_cpu(case, tables, tmp_path):  # noqa: 
     """The CUDA form of both kernels (shared chunks, double buffering, barriers, partial frame blocks, and
     for a base of 169 vertices two blocks of the projection's rows and the 256-row correction) on
     Warp's cpu device with ``enable_cpu_blocks``, in a subprocess so that the setting does not change
-    this process's kernels."""
-    import subprocess
-    import sys
-
-    import scipy.sparse as sp
-
+    this process's kernels (tests/cpu_lanes.py)."""
     if case == "tables":
         N, A, s = tables
     else:
@@ -121,13 +108,8 @@ def test_tiled_kernels_with_real_lanes_on_cpu(case, tables, tmp_path):  # noqa: 
         s = sizes_of(N)
         assert s[0] > CK.PROJECT_ROWS
     S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(37), False, frames=FRAMES)
-    canon = [sp.csr_matrix(m, dtype=np.float64) for m in N], [sp.csr_matrix(m, dtype=np.float64) for m in A]
-    np.savez(tmp_path / "case.npz", N=np.array(canon[0], dtype=object), A=np.array(canon[1], dtype=object),
-             sizes=np.array(s), maps=maps, S0=S0, T0=T0, S=S)
-    subprocess.run([sys.executable, "-c", _LANES_SCRIPT, str(tmp_path / "case.npz"), str(tmp_path / "out.npz")],
-                   check=True, timeout=600)
+    got = run_with_lanes(_LANES_SCRIPT, tmp_path, N, A, s, maps=maps, S0=S0, T0=T0, S=S)
     ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
-    got = np.load(tmp_path / "out.npz")
     bound = tol(S - S0, S0, T0)
     assert np.array_equal(got["tiled frame 3 alone"][0], got["tiled"][3])
     for name in got.files:

@@ -14,6 +14,7 @@ from warpwave.kernels import fused as FK
 from warpwave.warp_bridge.fused import cuda_auto
 from warpwave.warp_backend import WarpRetargetPipeline, _choose_fused, resolve_device
 
+from cpu_lanes import run_with_lanes
 from test_warp_backend import _oracle_case, _pipeline_case, assert_close, oracle_retarget, tables, tol  # noqa: F401
 
 _CUDA = wp.get_cuda_device_count() > 0
@@ -122,17 +123,8 @@ def test_out_and_host_warp_arrays(tables, device):  # noqa: F811
 
 
 _LANES_SCRIPT = r"""
-import sys
-import numpy as np
-import warp as wp
-wp.config.enable_cpu_blocks = True          # Warp's cpu device then runs block_dim lanes with barriers
-wp.config.quiet = True
-wp.init()
 from warpwave.kernels import fused as FK
 from warpwave.warp_backend import _fused_tables
-d = np.load(sys.argv[1], allow_pickle=True)
-N, A, sizes = list(d["N"]), list(d["A"]), [int(s) for s in d["sizes"]]
-vec = lambda x: wp.array(np.asarray(x, np.float32), dtype=wp.vec3, device="cpu")
 maps = wp.array(d["maps"].astype(np.float32), dtype=wp.mat33, device="cpu")
 # the tables as the CUDA fused kernel gets them (entries ordered for 32 banks) and in CSR order
 tables = {banks: _fused_tables(N, A, sizes, maps, 1, vec(d["S0"]), vec(d["T0"]), "cpu", banks) for banks in (32, 0)}
@@ -154,25 +146,13 @@ np.savez(sys.argv[2], **out)
 def test_tiled_kernel_with_real_lanes_on_cpu(tables, tmp_path):  # noqa: F811
     """The CUDA form (shared tile, a barrier per stage, rounds of writes and a partial last
     frame block; every table layout and gather) on Warp's cpu device with ``enable_cpu_blocks`` (real lanes and
-    barriers), in a subprocess so that the setting does not change this process's kernels."""
-    import subprocess
-    import sys
-
-    import scipy.sparse as sp
-
+    barriers), in a subprocess so that the setting does not change this process's kernels (tests/cpu_lanes.py)."""
     N, A, s = tables
     if s[-1] > 1024:
         pytest.skip("tile capacity")
     S, S0, T0, maps, k = _pipeline_case(N, A, s, np.random.default_rng(23), True, frames=5)
-    canon = [sp.csr_matrix(m, dtype=np.float64) for m in N], [sp.csr_matrix(m, dtype=np.float64) for m in A]
-    for m in canon[0] + canon[1]:
-        m.sum_duplicates(), m.sort_indices()
-    np.savez(tmp_path / "case.npz", N=np.array(canon[0], dtype=object), A=np.array(canon[1], dtype=object),
-             sizes=np.array(s), maps=maps, S0=S0, T0=T0, S=S)
-    subprocess.run([sys.executable, "-c", _LANES_SCRIPT, str(tmp_path / "case.npz"), str(tmp_path / "out.npz")],
-                   check=True, timeout=600)
+    got = run_with_lanes(_LANES_SCRIPT, tmp_path, N, A, s, maps=maps, S0=S0, T0=T0, S=S)
     ref = oracle_retarget(S.astype(np.float32).astype(np.float64), N, A, maps, S0, T0)
-    got = np.load(tmp_path / "out.npz")
     assert len(got.files) == 9
     for name in got.files:
         assert_close(got[name], ref, tol(S - S0, S0, T0), f"retarget fused {name}, cpu lanes")
