@@ -82,18 +82,13 @@ def main(argv=None):
                 splits, parts = form.launch_shape(F, plan.vertices)
                 scr = form.scratch(splits * F)
                 src, dst = xd[:F], outs["coarse"][:F]
-                dim = [-(-F // CK.PROJECT_FRAMES), -(-form.v0 // CK.PROJECT_ROWS), splits]
-
                 chunk = [CK.PROJECT_CHUNK]
 
                 def project():
-                    wp.launch_tiled(CK.project_kernel(chunk[0]), dim=dim, inputs=[src, form.tables, scr, splits],
-                                    block_dim=CK.PROJECT_THREADS, device=dev)
+                    form.launch_project(src, scr, splits, kernel=CK.project_kernel(chunk[0]))
 
                 def correct():
-                    wp.launch_tiled(form.correct, dim=[-(-F // CK.CORRECT_FRAMES), parts],
-                                    inputs=[src, scr, form.tables, dst, splits, parts],
-                                    block_dim=CK.CORRECT_THREADS, device=dev)
+                    form.launch_correct(src, scr, dst, splits, parts)
 
                 for label, fn, size in (("project", project, CK.PROJECT_CHUNK), ("correct", correct, None),
                                         ("project", project, 16), ("project", project, 8)):

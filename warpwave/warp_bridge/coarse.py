@@ -103,10 +103,12 @@ def slice_unions(B: sp.csr_matrix, rows: int = CK.SLICE, group: int = 4) -> tupl
     return np.asarray(off, np.int32), np.concatenate(us).astype(np.int32), np.concatenate(ws).astype(np.float32)
 
 
-def coarse_tables(prediction, update, sizes, base_maps: np.ndarray, s0: wp.array, t0: wp.array, device
-                  ) -> "CK.CoarseTables":
+def coarse_tables(prediction, update, sizes, base_maps: np.ndarray, s0: wp.array, t0: wp.array, device,
+                  tiled: bool | None = None) -> "CK.CoarseTables":
     """A :class:`~warpwave.kernels.coarse.CoarseTables`: ``base_maps`` (V_0, 3, 3) float64 the base
-    coefficients' maps ``M_i``; ``s0``, ``t0`` the neutrals on ``device``."""
+    coefficients' maps ``M_i``; ``s0``, ``t0`` the neutrals on ``device``. ``tiled``: the tables of the
+    tiled kernels only (True: B's slice unions), of the plain ones only (False: B in CSR), or both (None);
+    the other form's fields are one-element stand-ins that no launch reads."""
     v0, vn = sizes[0], sizes[-1]
     R, B = coarse_operators(prediction, update, sizes)
     width = -(-v0 // CK.PROJECT_ROWS) * CK.PROJECT_ROWS
@@ -116,8 +118,9 @@ def coarse_tables(prediction, update, sizes, base_maps: np.ndarray, s0: wp.array
     t.rt = wp.array(rt, dtype=wp.float32, device=device)
     t.dmaps = wp.array((np.asarray(base_maps, np.float64) - np.eye(3)).astype(np.float32), dtype=wp.mat33,
                        device=device)
-    t.b_ptr, t.b_idx, t.b_w = upload_csr(B, device)
-    off, u, uw = slice_unions(B, CK.SLICE)
+    unused = sp.csr_matrix((1, 1))
+    t.b_ptr, t.b_idx, t.b_w = upload_csr(unused if tiled else B, device)
+    off, u, uw = slice_unions(unused if tiled is False else B, CK.SLICE)
     t.b_off = wp.array(off, dtype=wp.int32, device=device)
     t.b_u = wp.array(u, dtype=wp.int32, device=device)
     t.b_uw = wp.array(uw, dtype=wp.float32, device=device)
@@ -141,17 +144,17 @@ class CoarseForm:
                  chunk: int = CK.PROJECT_CHUNK):
         if v0 > MAX_BASE_VERTICES:
             raise ValueError(f"the coarse form holds at most {MAX_BASE_VERTICES} base vertices, got {v0}")
-        self.tables, self.v0, self.device = tables, v0, device
+        self.tables, self.v0, self.device, self.chunk = tables, v0, device, chunk
         self.tiled = device.is_cuda if tiled is None else bool(tiled)
         self._scratch = {}
         self._lock = threading.Lock()
         if self.tiled:
             self.project = CK.project_kernel(chunk)
-            self.chunk = chunk
             self.correct = CK.correct_kernel(v0)
-            for k in (self.project, self.correct):
-                wp.load_module(k.module, device=device)
-        wp.load_module(CK, device=device)
+        else:
+            self.project, self.correct = CK.project_plain, CK.correct_plain
+        for k in {self.project.module, self.correct.module}:    # compiled now, not inside a graph capture
+            wp.load_module(k, device=device)
 
     def scratch(self, rows: int) -> wp.array:
         """The calling thread's (rows, V_0) vec3 scratch (the projections), made or grown on first need."""
@@ -176,26 +179,37 @@ class CoarseForm:
         parts = max(1, min(-(-vn // CK.SLICE) // 8, -(-4 * sms // blocks)))
         return splits, parts
 
+    def launch_project(self, src: wp.array, c: wp.array, splits: int, record: bool = False, kernel=None):
+        """The projection of frames ``src`` (F, V_n) into ``c``: tiled, (splits x F, V_0) unmapped partial
+        sums; plain (``splits`` 1), (F, V_0) mapped. ``kernel``: another tiled projection (a probe's chunk
+        size). Returns the recorded launch where ``record``."""
+        f = src.shape[0]
+        if not self.tiled:
+            return wp.launch(self.project, dim=(f, self.v0), inputs=[src, self.tables, c], device=self.device,
+                             record_cmd=record)
+        dim = [-(-f // CK.PROJECT_FRAMES), -(-self.v0 // CK.PROJECT_ROWS), splits]
+        return wp.launch_tiled(kernel or self.project, dim=dim, inputs=[src, self.tables, c, splits],
+                               block_dim=CK.PROJECT_THREADS, device=self.device, record_cmd=record)
+
+    def launch_correct(self, src: wp.array, c: wp.array, dst: wp.array, splits: int, parts: int,
+                       record: bool = False):
+        """The correction ``dst = T0 + (src - S0) + B C`` from the projection ``c``."""
+        f, vn = src.shape
+        if not self.tiled:
+            return wp.launch(self.correct, dim=(f, vn), inputs=[src, c, self.tables, dst], device=self.device,
+                             record_cmd=record)
+        return wp.launch_tiled(self.correct, dim=[-(-f // CK.CORRECT_FRAMES), parts],
+                               inputs=[src, c, self.tables, dst, splits, parts], block_dim=CK.CORRECT_THREADS,
+                               device=self.device, record_cmd=record)
+
     def enqueue(self, src: wp.array, dst: wp.array, record: list | None = None):
         """The two launches on frames ``src`` (F, V_n) -> ``dst`` (F, V_n) (may be ``src``)."""
         f, vn = src.shape
         if f == 0:
             return
         rec = record is not None
-        if self.tiled:
-            splits, parts = self.launch_shape(f, vn)
-            c = self.scratch(splits * f)
-            dim = [-(-f // CK.PROJECT_FRAMES), -(-self.v0 // CK.PROJECT_ROWS), splits]
-            cmds = [wp.launch_tiled(self.project, dim=dim, inputs=[src, self.tables, c, splits],
-                                    block_dim=CK.PROJECT_THREADS, device=self.device, record_cmd=rec),
-                    wp.launch_tiled(self.correct, dim=[-(-f // CK.CORRECT_FRAMES), parts],
-                                    inputs=[src, c, self.tables, dst, splits, parts], block_dim=CK.CORRECT_THREADS,
-                                    device=self.device, record_cmd=rec)]
-        else:
-            c = self.scratch(f)
-            cmds = [wp.launch(CK.project_plain, dim=(f, self.v0), inputs=[src, self.tables, c], device=self.device,
-                              record_cmd=rec),
-                    wp.launch(CK.correct_plain, dim=(f, vn), inputs=[src, c, self.tables, dst], device=self.device,
-                              record_cmd=rec)]
+        splits, parts = self.launch_shape(f, vn) if self.tiled else (1, 1)
+        c = self.scratch(splits * f)
+        cmds = [self.launch_project(src, c, splits, rec), self.launch_correct(src, c, dst, splits, parts, rec)]
         if rec:
             record.extend(cmds)

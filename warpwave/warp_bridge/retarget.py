@@ -98,7 +98,7 @@ class WarpRetargetPipeline(_Runner):
                 raise ValueError("kernel='coarse' needs global details (maps the identity past the "
                                  f"{v0} base coefficients); details_identity_from is {k}")
             tables = coarse_tables(self.prediction, self.update, self.sizes, full[:v0], self.source_neutral,
-                                   self.target_neutral, self.device)
+                                   self.target_neutral, self.device, tiled=self.device.is_cuda)
             self.coarse = CoarseForm(tables, v0, self.device)
         self._fused_tables = None
         self._grid = None
